@@ -1,0 +1,143 @@
+"""Pinhole camera (report §2-§3).
+
+The camera is a pytree: position, rotation and focal length are traced (a
+fly-through never recompiles); the image size is static. All moves are pure
+functions returning a new camera.
+
+Conventions (the course lab's, see ``docs/conventions.md``): world +y points
+down, the camera looks along its local +z, and the primary ray of pixel column
+``x``, row ``y`` has local direction ``(x + 0.5 - W/2, y + 0.5 - H/2, f)``.
+The world direction is ``R @ local``, so the columns of ``R`` are the camera's
+right, down and forward axes; that is what the report's eq. 3 reads off ``R``
+(its indices are GLM's column-major ``R[column][row]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._types import Array
+from .scene import SceneError, _pytree
+from .vec import normalize
+
+#: Largest image side accepted; 2**15 keeps pixel ids inside int32 with room.
+MAX_IMAGE_SIDE = 32768
+
+
+@_pytree(static=("width", "height"))
+class Camera:
+    """A pinhole camera.
+
+    Attributes:
+      position: ``(3,)`` world-space centre of projection.
+      rotation: ``(3, 3)`` camera-to-world rotation ``R`` (eq. 2).
+      focal: scalar focal length in pixels (the lab uses ``f = width``).
+      width, height: static image size in pixels.
+    """
+
+    position: Array
+    rotation: Array
+    focal: Array
+    width: int = 500
+    height: int = 500
+
+    @property
+    def right(self) -> Array:
+        return self.rotation[:, 0]
+
+    @property
+    def down(self) -> Array:
+        return self.rotation[:, 1]
+
+    @property
+    def forward(self) -> Array:
+        return self.rotation[:, 2]
+
+    @property
+    def fov_degrees(self) -> Array:
+        """Horizontal field of view, ``2 atan(W / 2f)`` (about 53.13 degrees when f = W)."""
+        return jnp.degrees(2 * jnp.arctan(self.width / 2 / self.focal))
+
+
+def check_size(width, height) -> tuple[int, int]:
+    """Validate an image size; raises :class:`SceneError` naming the bad field."""
+    for name, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise SceneError(f"{name}: {v!r} is not a whole number of pixels; use e.g. {name}=500")
+        if not 1 <= v <= MAX_IMAGE_SIDE:
+            raise SceneError(f"{name}: {v} pixels is out of range; use 1..{MAX_IMAGE_SIDE}")
+    return int(width), int(height)
+
+
+def yaw_matrix(theta) -> Array:
+    """The report's eq. 2: rotation by ``theta`` radians about the y axis."""
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
+
+
+def make_camera(
+    width: int = 500,
+    height: int = 500,
+    *,
+    position=(0.0, 0.0, -3.0),
+    yaw: float = 0.0,
+    focal: float | None = None,
+) -> Camera:
+    """The lab's camera: at ``(0, 0, -3)`` looking along +z, ``f = width``."""
+    width, height = check_size(width, height)
+    f = float(width if focal is None else focal)
+    if not np.isfinite(f) or f <= 0:
+        raise SceneError(f"focal: {focal!r} is not a positive focal length in pixels; omit it for f = width")
+    pos = np.asarray(position, np.float32)
+    if pos.shape != (3,) or not np.isfinite(pos).all():
+        raise SceneError(f"position: {position!r} is not three finite numbers")
+    return Camera(
+        position=jnp.asarray(pos),
+        rotation=yaw_matrix(jnp.float32(yaw)),
+        focal=jnp.float32(f),
+        width=width,
+        height=height,
+    )
+
+
+def rotate_yaw(camera: Camera, angle) -> Camera:
+    """Turn the camera by ``angle`` radians about its down axis (positive turns right)."""
+    return dataclasses.replace(camera, rotation=camera.rotation @ yaw_matrix(jnp.float32(angle)))
+
+
+def move(camera: Camera, right=0.0, down=0.0, forward=0.0) -> Camera:
+    """Translate along the camera's own axes (eq. 3), in world units."""
+    step = camera.rotation @ jnp.asarray([right, down, forward], jnp.float32)
+    return dataclasses.replace(camera, position=camera.position + step)
+
+
+def look_at(camera: Camera, target, up=(0.0, -1.0, 0.0)) -> Camera:
+    """Point the camera at ``target``; ``up`` is -y by the lab's y-down convention."""
+    fwd = normalize(jnp.asarray(target, jnp.float32) - camera.position)
+    right = normalize(jnp.cross(fwd, -jnp.asarray(up, jnp.float32)))
+    down = jnp.cross(fwd, right)
+    return dataclasses.replace(camera, rotation=jnp.stack([right, down, fwd], axis=1))
+
+
+def primary_rays(camera: Camera, px: Array, py: Array) -> tuple[Array, Array]:
+    """World-space rays through image positions ``(px, py)`` (continuous pixels).
+
+    ``px = x + 0.5`` is the centre of column ``x``; anti-aliasing passes other
+    offsets. Returns ``origin (3,)`` (shared) and unit ``direction (..., 3)``.
+    """
+    local = jnp.stack(
+        [px - camera.width / 2, py - camera.height / 2, jnp.broadcast_to(camera.focal, px.shape)],
+        axis=-1,
+    )
+    return camera.position, normalize(local @ camera.rotation.T)
+
+
+def move_light(scene, camera: Camera, right=0.0, down=0.0, forward=0.0):
+    """Move the scene's point light along the camera's axes (the report's WASDQE keys)."""
+    step = camera.rotation @ jnp.asarray([right, down, forward], jnp.float32)
+    light = dataclasses.replace(scene.light, position=scene.light.position + step)
+    return dataclasses.replace(scene, light=light)

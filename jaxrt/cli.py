@@ -1,0 +1,113 @@
+"""The ``jaxrt`` command.
+
+    jaxrt scenes
+    jaxrt render --scene NAME --width W --height H --out FILE
+                 [--method inverse|moller-trumbore] [--seed N]
+
+Bad arguments give one line naming the problem and the fix, exit status 2,
+and no traceback. Flag names are stable: scripts and course material use them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        raise _UsageError(f"{message}; see 'jaxrt {self.prog.split()[-1]} --help'" if " " in self.prog else message)
+
+
+def _positive_int(name):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {value}")
+        return value
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="jaxrt", description="A functional raytracer in JAX.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    sub.add_parser("scenes", help="list the preset scenes")
+    r = sub.add_parser("render", help="render a preset scene to an image file")
+    r.add_argument("--scene", default="cornell", help="preset name (see 'jaxrt scenes'); default cornell")
+    r.add_argument("--width", type=_positive_int("--width"), default=500, help="pixels (default 500)")
+    r.add_argument("--height", type=_positive_int("--height"), default=500, help="pixels (default 500)")
+    r.add_argument("--out", required=True, help="output file: .png (sRGB 8-bit), .exr or .npy (linear float32)")
+    r.add_argument("--method", choices=("inverse", "moller-trumbore"), default=None,
+                   help="triangle test: report §1 matrix inverse or §6 Möller-Trumbore (default)")
+    r.add_argument("--kernel", choices=("plain", "fast"), default=None, help="intersection kernel")
+    r.add_argument("--seed", type=int, default=0, help="random seed (same seed, same image)")
+    r.add_argument("--no-progress", action="store_true", help="never show the progress bar")
+    r.add_argument("--no-cache", action="store_true", help="do not use the persistent compilation cache")
+    return parser
+
+
+def _render(args) -> int:
+    from . import io
+
+    io.image_format(args.out)  # fail before any work
+    io._check_writable(__import__("pathlib").Path(args.out))
+    from .camera import check_size
+
+    check_size(args.width, args.height)
+
+    from ._cache import enable_compilation_cache
+
+    if not args.no_cache:
+        enable_compilation_cache()
+    from .render import render_tiles
+    from .scenes import get_preset
+
+    preset = get_preset(args.scene, args.width, args.height)
+    settings = preset.settings
+    changes = {k: getattr(args, k) for k in ("method", "kernel") if getattr(args, k) is not None}
+    settings = settings.replace(**changes)
+    start = time.perf_counter()
+    image = render_tiles(preset.scene, preset.camera, settings, progress=False if args.no_progress else None)
+    seconds = time.perf_counter() - start
+    path = io.save_image(args.out, image)
+    print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    from .io import ImageIOError
+    from .scene import SceneError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command == "scenes":
+            from .scenes import PRESETS
+
+            width = max(map(len, PRESETS))
+            for name, desc in PRESETS.items():
+                print(f"{name:<{width}}  {desc}")
+            return 0
+        if args.command == "render":
+            return _render(args)
+        parser.print_help()
+        return 2
+    except (_UsageError, SceneError, ImageIOError) as e:
+        print(f"jaxrt: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jaxrt: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,327 @@
+"""Scene description: frozen pytrees of structure-of-arrays.
+
+A :class:`Scene` holds one table per primitive kind (triangles, spheres), a
+material table and the light. Array fields are traced, so moving a light or
+changing a colour reuses the compiled kernel; everything that changes the
+program (how many primitives there are, which material kinds occur) is static:
+array *shapes* are static in JAX anyway, and material kinds are a tuple of
+strings stored as pytree aux data.
+
+Build scenes with :func:`make_scene`, which validates its input with NumPy and
+raises :class:`SceneError` naming the bad field; the jitted core assumes valid
+input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._types import Array
+
+#: Material kinds, in the report's language. A material's kind is static.
+MATERIAL_KINDS = (
+    "diffuse",  # §4: rho * (D + N)
+    "mirror",  # §7: perfect specular reflection
+    "glass",  # §8: refraction only (optionally smoked)
+    "glass_fresnel",  # §10, eq. 12: refraction and reflection
+    "semi_specular",  # §10, eq. 13: r * diffuse + (1 - r) * mirror
+    "emitter",  # §11: the light surface; returns the light power
+)
+
+
+class SceneError(ValueError):
+    """A scene description that cannot be rendered; the message names the field."""
+
+
+def _pytree(cls=None, *, static: Sequence[str] = ()):
+    """Register a frozen dataclass as a pytree with the given static fields."""
+
+    def wrap(cls):
+        cls = dataclass(frozen=True)(cls)
+        names = [f.name for f in dataclasses.fields(cls)]
+        data = [n for n in names if n not in static]
+        return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(static))
+
+    return wrap(cls) if cls is not None else wrap
+
+
+@_pytree
+class Triangles:
+    """``T`` triangles.
+
+    Attributes:
+      vertices: ``(T, 3, 3)`` float32, ``vertices[i, k]`` is vertex ``v_k`` of
+        triangle ``i`` in world space.
+      material: ``(T,)`` int32 row of the material table.
+    """
+
+    vertices: Array
+    material: Array
+
+    @property
+    def count(self) -> int:
+        return self.vertices.shape[0]
+
+    @property
+    def normal(self) -> Array:
+        """``(T, 3)`` geometric normals, ``normalize(cross(v2 - v0, v1 - v0))``."""
+        v0, v1, v2 = (self.vertices[:, k] for k in range(3))
+        n = jnp.cross(v2 - v0, v1 - v0)
+        return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+
+
+@_pytree
+class Spheres:
+    """``S`` spheres: ``center (S, 3)``, ``radius (S,)``, ``material (S,)`` int32."""
+
+    center: Array
+    radius: Array
+    material: Array
+
+    @property
+    def count(self) -> int:
+        return self.center.shape[0]
+
+
+@_pytree(static=("kinds",))
+class Materials:
+    """The material table, one row per material.
+
+    Attributes:
+      albedo: ``(M, 3)`` linear RGB reflectance ``rho``.
+      ior: ``(M,)`` index of refraction (glass kinds; 1.52 by default).
+      reflectance: ``(M,)`` the semi-specular ``r`` of eq. 13 (0.8 by default).
+      absorption: ``(M,)`` fraction of refracted light lost on entering glass
+        (the report's 5 % smoked glass); 0 for clear glass.
+      kinds: static tuple of kind names, one per row (see ``MATERIAL_KINDS``).
+    """
+
+    albedo: Array
+    ior: Array
+    reflectance: Array
+    absorption: Array
+    kinds: tuple[str, ...] = field(default=())
+
+    @property
+    def count(self) -> int:
+        return len(self.kinds)
+
+    def has(self, *kinds: str) -> bool:
+        """Whether any row has one of ``kinds`` (a static, trace-time fact)."""
+        return any(k in kinds for k in self.kinds)
+
+
+@_pytree
+class PointLight:
+    """A point light: ``position (3,)`` world space, ``power (3,)`` RGB (the report's ``P``)."""
+
+    position: Array
+    power: Array
+
+
+@_pytree
+class Scene:
+    """Everything the renderer needs besides the camera and the settings.
+
+    Attributes:
+      triangles, spheres, materials, light: the tables above.
+      ambient: ``(3,)`` the report's indirect illumination constant ``N`` (eq. 5).
+      void: ``(3,)`` colour of a ray that leaves the scene.
+    """
+
+    triangles: Triangles
+    spheres: Spheres
+    materials: Materials
+    light: PointLight
+    ambient: Array
+    void: Array
+
+    @property
+    def has_spheres(self) -> bool:
+        return self.spheres.count > 0
+
+    @property
+    def scale(self) -> float:
+        """Half the extent of the geometry's bounding box (a static, host-side number)."""
+        pts = [np.asarray(self.triangles.vertices).reshape(-1, 3)]
+        if self.has_spheres:
+            c = np.asarray(self.spheres.center)
+            r = np.asarray(self.spheres.radius)[:, None]
+            pts += [c - r, c + r]
+        pts = np.concatenate(pts)
+        return float(np.max(pts.max(0) - pts.min(0)) / 2) if len(pts) else 1.0
+
+    def replace(self, **changes) -> "Scene":
+        return dataclasses.replace(self, **changes)
+
+
+# --------------------------------------------------------------------------
+# Validated construction (errors at the edge)
+# --------------------------------------------------------------------------
+
+
+def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SceneError(f"{name}: expected numbers, got {value!r}; {fix}") from None
+    if arr.ndim != 1 + len(shape_tail) and not (arr.size == 0):
+        raise SceneError(
+            f"{name}: expected shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}; {fix}"
+        )
+    if arr.size == 0:
+        arr = arr.reshape((0,) + shape_tail)
+    if arr.shape[1:] != shape_tail:
+        raise SceneError(
+            f"{name}: expected shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}; {fix}"
+        )
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise SceneError(f"{name}{list(idx)} is {arr[idx]}; every value must be finite. {fix}")
+    return arr
+
+
+def _vec3(name: str, value, *, nonnegative: bool = False) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SceneError(f"{name}: expected three numbers, got {value!r}") from None
+    if arr.shape != (3,):
+        raise SceneError(f"{name}: expected three numbers, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise SceneError(f"{name}: {arr.tolist()} is not finite; give three finite numbers")
+    if nonnegative and (arr < 0).any():
+        raise SceneError(f"{name}: {arr.tolist()} has a negative component; use values >= 0")
+    return arr
+
+
+def make_material(
+    kind: str = "diffuse",
+    albedo=(0.75, 0.75, 0.75),
+    *,
+    ior: float = 1.52,
+    reflectance: float = 0.8,
+    absorption: float = 0.0,
+) -> dict:
+    """One material row as a plain dict (validated by :func:`make_scene`)."""
+    return dict(kind=kind, albedo=albedo, ior=ior, reflectance=reflectance, absorption=absorption)
+
+
+def make_scene(
+    *,
+    triangles=None,
+    triangle_material=None,
+    spheres_center=None,
+    spheres_radius=None,
+    spheres_material=None,
+    materials: Sequence[dict],
+    light_position=(0.0, -0.5, -0.7),
+    light_power=(14.0, 14.0, 14.0),
+    ambient=(0.5, 0.5, 0.5),
+    void=(0.0, 0.0, 0.0),
+) -> Scene:
+    """Validate plain Python/NumPy data and build a :class:`Scene`.
+
+    Args:
+      triangles: ``(T, 3, 3)`` vertices, or ``None`` for none.
+      triangle_material: ``(T,)`` material row per triangle.
+      spheres_center, spheres_radius, spheres_material: ``(S, 3)``, ``(S,)``, ``(S,)``.
+      materials: rows from :func:`make_material`.
+      light_position, light_power: the point light (world units, RGB power).
+      ambient: the indirect constant ``N``; ``void``: background colour.
+
+    Raises:
+      SceneError: naming the field and the fix, for NaN or infinite numbers,
+        wrong shapes, degenerate triangles, non-positive radii, unknown material
+        kinds, out-of-range material ids and unphysical material parameters.
+    """
+    if not materials:
+        raise SceneError("materials: the scene needs at least one material; add make_material()")
+    kinds = []
+    albedo, ior, refl, absorb = [], [], [], []
+    for i, m in enumerate(materials):
+        kind = m.get("kind", "diffuse")
+        if kind not in MATERIAL_KINDS:
+            raise SceneError(
+                f"materials[{i}].kind: unknown material {kind!r}; use one of {', '.join(MATERIAL_KINDS)}"
+            )
+        kinds.append(kind)
+        a = _vec3(f"materials[{i}].albedo", m.get("albedo", (0.75,) * 3), nonnegative=True)
+        albedo.append(a)
+        n = float(m.get("ior", 1.52))
+        if not np.isfinite(n) or n < 1.0:
+            raise SceneError(f"materials[{i}].ior: {n} is not an index of refraction; use a value >= 1")
+        ior.append(n)
+        for key, lst in (("reflectance", refl), ("absorption", absorb)):
+            v = float(m.get(key, 0.8 if key == "reflectance" else 0.0))
+            if not (0.0 <= v <= 1.0):
+                raise SceneError(f"materials[{i}].{key}: {v} is outside [0, 1]; use a fraction")
+            lst.append(v)
+    n_mat = len(kinds)
+
+    def _ids(name, value, count):
+        ids = np.zeros((count,), np.int64) if value is None else np.asarray(value)
+        if ids.shape != (count,):
+            raise SceneError(f"{name}: expected {count} material ids, got shape {ids.shape}")
+        if not np.issubdtype(ids.dtype, np.integer):
+            raise SceneError(f"{name}: material ids must be integers, got {ids.dtype}")
+        if count and (ids.min() < 0 or ids.max() >= n_mat):
+            raise SceneError(
+                f"{name}: material id {int(ids.max() if ids.max() >= n_mat else ids.min())} "
+                f"is out of range; the table has {n_mat} materials (0..{n_mat - 1})"
+            )
+        return ids
+
+    tris = _as_float_array(
+        "triangles", np.zeros((0, 3, 3)) if triangles is None else triangles, (3, 3),
+        "give vertices as (T, 3, 3) finite numbers",
+    )
+    if len(tris):
+        area2 = np.linalg.norm(np.cross(tris[:, 2] - tris[:, 0], tris[:, 1] - tris[:, 0]), axis=-1)
+        size = np.max(np.abs(tris), axis=(1, 2)) + 1e-30
+        degenerate = area2 <= 1e-12 * size**2
+        if degenerate.any():
+            i = int(np.argmax(degenerate))
+            raise SceneError(
+                f"triangles[{i}]: degenerate triangle (zero area, vertices {tris[i].tolist()}); "
+                "remove it or move a vertex"
+            )
+    tri_mat = _ids("triangle_material", triangle_material, len(tris))
+
+    centers = _as_float_array(
+        "spheres_center", np.zeros((0, 3)) if spheres_center is None else spheres_center, (3,),
+        "give centres as (S, 3) finite numbers",
+    )
+    radii = np.asarray(np.zeros((0,)) if spheres_radius is None else spheres_radius, np.float64)
+    if radii.shape != (len(centers),):
+        raise SceneError(f"spheres_radius: expected {len(centers)} radii, got shape {radii.shape}")
+    if len(radii) and not (np.isfinite(radii).all() and (radii > 0).all()):
+        i = int(np.argmax(~(np.isfinite(radii) & (radii > 0))))
+        raise SceneError(f"spheres_radius[{i}] is {radii[i]}; a radius must be a finite number > 0")
+    sph_mat = _ids("spheres_material", spheres_material, len(centers))
+    if len(tris) + len(centers) == 0:
+        raise SceneError("triangles/spheres: the scene is empty; add at least one primitive")
+
+    f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
+    i32 = lambda x: jnp.asarray(np.asarray(x, np.int32))  # noqa: E731
+    return Scene(
+        triangles=Triangles(vertices=f32(tris), material=i32(tri_mat)),
+        spheres=Spheres(center=f32(centers), radius=f32(radii), material=i32(sph_mat)),
+        materials=Materials(
+            albedo=f32(albedo), ior=f32(ior), reflectance=f32(refl), absorption=f32(absorb),
+            kinds=tuple(kinds),
+        ),
+        light=PointLight(
+            position=f32(_vec3("light_position", light_position)),
+            power=f32(_vec3("light_power", light_power, nonnegative=True)),
+        ),
+        ambient=f32(_vec3("ambient", ambient, nonnegative=True)),
+        void=f32(_vec3("void", void, nonnegative=True)),
+    )

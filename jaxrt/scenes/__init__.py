@@ -1,0 +1,10 @@
+"""Preset scenes: the course Cornell box and one preset per report figure.
+
+Each preset is a function returning a :class:`Preset` (scene, camera,
+settings) for a given image size; ``PRESETS`` maps names to them and
+``jaxrt scenes`` lists them with their one-line descriptions.
+"""
+
+from ._presets import PRESETS, Preset, cornell_scene, get_preset
+
+__all__ = ["PRESETS", "Preset", "cornell_scene", "get_preset"]

@@ -1,0 +1,189 @@
+"""Presets, one per report figure (``figNN``), plus ``cornell``, the default scene.
+
+Choices the report leaves open are made here and documented in
+``docs/scenes.md``: the camera and light steps of figs. 3-12 and the spheres
+of fig. 15.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .. import camera as cam
+from ..render import Settings
+from ..scene import Scene, SceneError, make_material, make_scene
+from .cornell import AMBIENT, COLOURS, LIGHT_POSITION, LIGHT_POWER, SURFACES, cornell_triangles
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A ready-to-render figure: ``scene``, ``camera``, ``settings`` and what it shows."""
+
+    name: str
+    description: str
+    scene: Scene
+    camera: cam.Camera
+    settings: Settings
+
+
+#: The spheres added in fig. 15 (the report gives no positions): one resting on
+#: the floor at the front left, one sunk half into the right wall, the layout
+#: the report's later figures describe ("the sphere in the bottom left", "the
+#: right sphere in the wall").
+SPHERES = (
+    dict(name="floor sphere", center=(-0.55, 0.7, -0.55), radius=0.3, colour="white"),
+    dict(name="wall sphere", center=(0.95, -0.1, 0.35), radius=0.35, colour="cyan"),
+)
+
+
+def cornell_scene(
+    *,
+    white: bool = False,
+    ambient=AMBIENT,
+    spheres: bool = False,
+    light_position=LIGHT_POSITION,
+    light_power=LIGHT_POWER,
+) -> Scene:
+    """The course Cornell box (30 triangles), optionally all-white and with the fig. 15 spheres."""
+    tris, names = cornell_triangles()
+    colour_names = [c for _, c in SURFACES]
+    surface_index = {s: i for i, (s, _) in enumerate(SURFACES)}
+    materials = [make_material("diffuse", (1.0, 1.0, 1.0) if white else COLOURS[c]) for c in colour_names]
+    tri_mat = [surface_index[n] for n in names]
+    centers = radii = sph_mat = None
+    if spheres:
+        for s in SPHERES:
+            materials.append(make_material("diffuse", (1.0, 1.0, 1.0) if white else COLOURS[s["colour"]]))
+        centers = [s["center"] for s in SPHERES]
+        radii = [s["radius"] for s in SPHERES]
+        sph_mat = list(range(len(SURFACES), len(SURFACES) + len(SPHERES)))
+    return make_scene(
+        triangles=tris,
+        triangle_material=tri_mat,
+        spheres_center=centers,
+        spheres_radius=radii,
+        spheres_material=np.asarray(sph_mat) if sph_mat else None,
+        materials=materials,
+        light_position=light_position,
+        light_power=light_power,
+        ambient=ambient,
+    )
+
+
+# Camera steps for figs. 3-6 and light steps for figs. 8-9, 11-12 (world units,
+# radians): a few presses of the report's keys.
+BACKWARD = 1.0
+FORWARD = 1.5
+TURN = 0.3
+LIGHT_DOWN = 0.5
+LIGHT_FORWARD = 0.7
+
+FLAT = Settings(shading="flat", shadows=False)
+DIRECT = Settings(shading="direct", shadows=False)
+SHADOWS = Settings(shading="direct", shadows=True)
+NO_AMBIENT = (0.0, 0.0, 0.0)
+
+
+def _light(down=0.0, forward=0.0):
+    return (LIGHT_POSITION[0], LIGHT_POSITION[1] + down, LIGHT_POSITION[2] + forward)
+
+
+_FIGURES: dict[str, tuple[str, Callable]] = {}
+
+
+def _figure(name: str, description: str):
+    def register(fn):
+        _FIGURES[name] = (description, fn)
+        return fn
+
+    return register
+
+
+@_figure("cornell", "the default scene: course Cornell box, shadows and ambient (as fig 14)")
+def _cornell(c):
+    return cornell_scene(), c, SHADOWS
+
+
+@_figure("fig02", "closest-triangle colour, no lighting (report 2)")
+def _fig02(c):
+    return cornell_scene(), c, FLAT
+
+
+@_figure("fig03", f"camera moved backward by {BACKWARD} (report 3)")
+def _fig03(c):
+    return cornell_scene(), cam.move(c, forward=-BACKWARD), FLAT
+
+
+@_figure("fig04", f"camera turned right {TURN} rad and moved right 0.4 (report 3)")
+def _fig04(c):
+    return cornell_scene(), cam.move(cam.rotate_yaw(c, TURN), right=0.4), FLAT
+
+
+@_figure("fig05", f"camera turned left 2x{TURN} rad, moved left 0.5 and forward 0.5 (report 3)")
+def _fig05(c):
+    return cornell_scene(), cam.move(cam.rotate_yaw(c, -2 * TURN), right=-0.5, forward=0.5), FLAT
+
+
+@_figure("fig06", f"camera moved forward by {FORWARD} (report 3)")
+def _fig06(c):
+    return cornell_scene(), cam.move(c, forward=FORWARD), FLAT
+
+
+@_figure("fig07", "direct light D on white surfaces, no shadows (report 4.1)")
+def _fig07(c):
+    return cornell_scene(white=True, ambient=NO_AMBIENT), c, DIRECT
+
+
+@_figure("fig08", f"as fig07, light moved down by {LIGHT_DOWN} (report 4.1)")
+def _fig08(c):
+    return cornell_scene(white=True, ambient=NO_AMBIENT, light_position=_light(down=LIGHT_DOWN)), c, DIRECT
+
+
+@_figure("fig09", f"as fig07, light moved forward by {LIGHT_FORWARD} (report 4.1)")
+def _fig09(c):
+    return cornell_scene(white=True, ambient=NO_AMBIENT, light_position=_light(forward=LIGHT_FORWARD)), c, DIRECT
+
+
+@_figure("fig10", "direct light times surface colour, no shadows (report 4.1)")
+def _fig10(c):
+    return cornell_scene(ambient=NO_AMBIENT), c, DIRECT
+
+
+@_figure("fig11", f"as fig10, light moved down by {LIGHT_DOWN} (report 4.1)")
+def _fig11(c):
+    return cornell_scene(ambient=NO_AMBIENT, light_position=_light(down=LIGHT_DOWN)), c, DIRECT
+
+
+@_figure("fig12", f"as fig10, light moved forward by {LIGHT_FORWARD} (report 4.1)")
+def _fig12(c):
+    return cornell_scene(ambient=NO_AMBIENT, light_position=_light(forward=LIGHT_FORWARD)), c, DIRECT
+
+
+@_figure("fig13", "hard shadows from the point light, no ambient (report 4.2)")
+def _fig13(c):
+    return cornell_scene(ambient=NO_AMBIENT), c, SHADOWS
+
+
+@_figure("fig14", "shadows plus the ambient constant N = 0.5 (report 4.3)")
+def _fig14(c):
+    return cornell_scene(), c, SHADOWS
+
+
+@_figure("fig15", "fig14 with two diffuse spheres (report 5)")
+def _fig15(c):
+    return cornell_scene(spheres=True), c, SHADOWS
+
+
+PRESETS: dict[str, str] = {name: desc for name, (desc, _) in _FIGURES.items()}
+
+
+def get_preset(name: str, width: int = 500, height: int = 500) -> Preset:
+    """Build preset ``name`` at ``width x height``; raises :class:`SceneError` for unknown names."""
+    if name not in _FIGURES:
+        raise SceneError(f"scene: unknown scene {name!r}; run 'jaxrt scenes' to list them ({', '.join(_FIGURES)})")
+    description, build = _FIGURES[name]
+    scene, camera, settings = build(cam.make_camera(width, height))
+    return Preset(name, description, scene, camera, settings)

@@ -1,0 +1,42 @@
+"""Batched ray queries over a scene: the one interface every kernel answers.
+
+An intersector answers two questions for a batch of ``N`` rays:
+
+* ``closest(scene, o, d) -> Hit`` with ``t (N,)`` and ``prim (N,)``;
+* ``occluded(scene, o, d, t_max) -> (N,) bool`` (any hit before ``t_max``).
+
+``plain`` lifts the one-ray functions of :mod:`jaxrt.geometry` with ``vmap``:
+short, obviously right, and the reference the fast kernels in
+:mod:`jaxrt.accel` are tested against.
+"""
+
+from __future__ import annotations
+
+import jax
+
+from . import geometry
+from ._types import Array
+
+
+class PlainIntersector:
+    """``vmap`` over rays of the per-ray reference functions."""
+
+    name = "plain"
+
+    def __init__(self, method: str = "moller-trumbore"):
+        self.method = method
+
+    def closest(self, scene, o: Array, d: Array) -> geometry.Hit:
+        return jax.vmap(lambda a, b: geometry.closest_hit(scene, a, b, self.method))(o, d)
+
+    def occluded(self, scene, o: Array, d: Array, t_max: Array) -> Array:
+        return jax.vmap(lambda a, b, m: geometry.any_hit(scene, a, b, m, self.method))(o, d, t_max)
+
+
+def make_intersector(kernel: str, method: str):
+    """The intersector named by ``Settings.kernel`` for triangle ``method``."""
+    if kernel == "plain":
+        return PlainIntersector(method)
+    from . import accel  # the fast kernels, tested against the plain ones
+
+    return accel.make(method)
