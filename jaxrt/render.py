@@ -64,8 +64,7 @@ def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array
     """Colour ``(N, 3)`` of flat pixel indices ``pixel (N,)`` (row-major, row 0 at the top)."""
     px = (pixel % camera.width).astype(jnp.float32) + 0.5
     py = (pixel // camera.width).astype(jnp.float32) + 0.5
-    o, d = primary_rays(camera, px, py)
-    o = jnp.broadcast_to(o, d.shape)
+    o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
     intersector = make_intersector(settings.kernel, settings.method)
     return report.radiance(scene, o, d, settings, intersector)
 
