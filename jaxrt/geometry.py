@@ -100,6 +100,11 @@ def intersect_sphere(o: Vec3, d: Vec3, center: Vec3, radius: Scalar, t_min=0.0) 
     * the two roots as ``c / q`` and ``q / a`` with ``q = -(b + sign(b) sqrt(disc))``,
       which never subtracts nearly equal numbers.
     """
+    with jax.named_scope("sphere_test"):  # tests look for this scope in the jaxpr
+        return _intersect_sphere(o, d, center, radius, t_min)
+
+
+def _intersect_sphere(o, d, center, radius, t_min):
     oc = o - center
     a = dot(d, d)
     b = dot(oc, d)  # half of the report's b

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ._types import Array, Vec3
@@ -89,17 +90,24 @@ def direct_light(scene, srf: Surface, intersector=None) -> Array:
     """The report's eq. 4, ``D = P max(r.n, 0) / (4 pi r^2)``, with shadows when an
     ``intersector`` is given (§4.2: ``D = 0`` when anything is closer than the light).
 
-    Returns ``(N, 3)``.
+    Returns ``(N, 3)``. Traced under the scopes ``direct_light`` and
+    ``shadow_rays``, which tests look for in the jaxpr.
     """
+    with jax.named_scope("direct_light"):
+        return _direct_light(scene, srf, intersector)
+
+
+def _direct_light(scene, srf, intersector):
     to_light = scene.light.position - srf.point
     r2 = dot(to_light, to_light)
     r_hat = to_light * (1.0 / jnp.sqrt(r2))[:, None]
     cos = jnp.maximum(dot(r_hat, srf.normal), 0.0)
     D = scene.light.power * (cos / (4 * jnp.pi * r2))[:, None]
-    if intersector is not None:
+    if intersector is None:
+        return D
+    with jax.named_scope("shadow_rays"):
         origin = spawn(srf.point, srf.normal, srf.t)
         to_light = scene.light.position - origin
         dist = jnp.sqrt(dot(to_light, to_light))
         blocked = intersector.occluded(scene, origin, to_light / dist[:, None], dist)
-        D = jnp.where(blocked[:, None], 0.0, D)
-    return D
+        return jnp.where(blocked[:, None], 0.0, D)

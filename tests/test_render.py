@@ -1,0 +1,113 @@
+"""render.py: compilation counting, what a program contains, chunking and tiles."""
+
+import numpy as np
+import pytest
+
+import jaxrt
+from jaxrt import Settings, render, render_image
+from tests._jaxpr import scopes_of
+
+SIZE = 24  # tiny frames: these tests are about programs, not pictures
+
+
+@pytest.fixture(scope="module")
+def fig14():
+    return jaxrt.get_preset("fig14", SIZE, SIZE)
+
+
+def test_moving_light_or_changing_colour_does_not_recompile(fig14):
+    p = fig14
+    first = np.asarray(render(p.scene, p.camera, p.settings))
+    size = render._cache_size()
+    moved = jaxrt.move_light(p.scene, p.camera, right=0.2, down=0.3)
+    recoloured = p.scene.replace(
+        materials=p.scene.materials.__class__(
+            albedo=p.scene.materials.albedo.at[0].set(0.5),
+            ior=p.scene.materials.ior,
+            reflectance=p.scene.materials.reflectance,
+            absorption=p.scene.materials.absorption,
+            kinds=p.scene.materials.kinds,
+        )
+    )
+    turned = jaxrt.rotate_yaw(jaxrt.move(p.camera, forward=0.5), 0.2)
+    images = [np.asarray(render(s, c, p.settings)) for s, c in ((moved, p.camera), (recoloured, p.camera), (p.scene, turned))]
+    assert render._cache_size() == size, "a traced change (light, colour, camera) recompiled the frame"
+    for image in images:  # and each change did change the picture
+        assert np.abs(image - first).max() > 1e-3
+
+
+def test_changing_static_settings_compiles_a_new_program(fig14):
+    p = fig14
+    render(p.scene, p.camera, p.settings)
+    size = render._cache_size()
+    render(p.scene, p.camera, p.settings.replace(shadows=not p.settings.shadows))
+    assert render._cache_size() == size + 1
+
+
+@pytest.mark.parametrize("kernel", ["plain", "fast"])
+def test_scene_without_spheres_compiles_no_sphere_test(kernel):
+    with_spheres = jaxrt.get_preset("fig15", 8, 8)
+    without = jaxrt.get_preset("fig14", 8, 8)
+    settings = without.settings.replace(kernel=kernel)
+    assert "sphere_test" in scopes_of(render_image, with_spheres.scene, with_spheres.camera, settings=settings)
+    assert "sphere_test" not in scopes_of(render_image, without.scene, without.camera, settings=settings)
+
+
+def test_flat_shading_compiles_no_light_or_shadow_code():
+    p = jaxrt.get_preset("fig02", 8, 8)
+    assert "shadow_rays" not in scopes_of(render_image, p.scene, p.camera, settings=p.settings)
+    assert "direct_light" not in scopes_of(render_image, p.scene, p.camera, settings=p.settings)
+    q = jaxrt.get_preset("fig13", 8, 8)
+    names = scopes_of(render_image, q.scene, q.camera, settings=q.settings)
+    assert {"shadow_rays", "direct_light"} <= names
+
+
+@pytest.mark.parametrize("chunk", [7, 100, 1 << 16])
+def test_chunk_size_does_not_change_the_image(fig14, chunk):
+    # Chunking is a memory layout; every pixel's computation is the same, so
+    # the images must be bit-identical, not merely close.
+    p = fig14
+    reference = np.asarray(render(p.scene, p.camera, p.settings.replace(chunk_size=SIZE * SIZE)))
+    image = np.asarray(render(p.scene, p.camera, p.settings.replace(chunk_size=chunk)))
+    np.testing.assert_array_equal(image, reference)
+
+
+def test_tiles_equal_one_frame(fig14):
+    p = fig14
+    frame = np.asarray(render(p.scene, p.camera, p.settings))
+    tiled = jaxrt.render_tiles(p.scene, p.camera, p.settings, tile_size=100, progress=False)
+    np.testing.assert_array_equal(tiled, frame)
+
+
+def test_non_square_image_has_rows_top_to_bottom():
+    p = jaxrt.get_preset("fig02", 20, 40)  # f = W = 20: tall view, sees ceiling and floor
+    image = np.asarray(render(p.scene, p.camera, p.settings))
+    assert image.shape == (40, 20, 3)
+    # Down the middle column: void above and below the open box; the first
+    # surface from the top is the cyan ceiling, the last the green floor
+    # (+y points down). Flat colours are the float32 albedo itself.
+    column = image[:, 10]
+    seen = column[column.sum(-1) > 0]
+    assert len(seen) < len(column)
+    np.testing.assert_allclose(seen[0], (0.15, 0.75, 0.75), rtol=1e-6)
+    np.testing.assert_allclose(seen[-1], (0.15, 0.75, 0.15), rtol=1e-6)
+
+
+def test_image_is_finite_float32(fig14):
+    image = render(fig14.scene, fig14.camera, fig14.settings)
+    assert image.dtype == np.float32 and image.shape == (SIZE, SIZE, 3)
+    assert np.isfinite(np.asarray(image)).all()
+
+
+@pytest.mark.parametrize(
+    "field, value, words",
+    [
+        ("shading", "phong", "shading"),
+        ("method", "cramer", "method"),
+        ("kernel", "gpu", "kernel"),
+        ("chunk_size", 0, "chunk_size"),
+    ],
+)
+def test_bad_settings_name_the_field(field, value, words):
+    with pytest.raises(jaxrt.SceneError, match=words):
+        Settings(**{field: value})
