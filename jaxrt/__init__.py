@@ -8,8 +8,12 @@ The public API in one place::
     jaxrt.save_image("cornell.png", image)
 """
 
-from . import camera, geometry, scene, shading, vec
-from .camera import Camera, look_at, make_camera, move, move_light, primary_rays, rotate_yaw
+from ._xla import apply_xla_flags
+
+apply_xla_flags()  # before anything starts JAX's backend
+
+from . import camera, geometry, scene, shading, vec  # noqa: E402
+from .camera import  Camera, look_at, make_camera, move, move_light, primary_rays, rotate_yaw
 from .render import Settings, render, render_image, render_pixels, render_tiles
 from .scene import Materials, PointLight, Scene, SceneError, Spheres, Triangles, make_material, make_scene
 from .scenes import PRESETS, Preset, cornell_scene, get_preset

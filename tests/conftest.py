@@ -8,10 +8,11 @@ keeps CI's compile time down across test processes and reruns.
 import os
 import pathlib
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
+import jaxrt  # noqa: E402,F401  (sets jaxrt's XLA flags before JAX starts)
 import jax  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
