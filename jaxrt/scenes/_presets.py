@@ -122,9 +122,9 @@ def _fig04(c):
     return cornell_scene(), cam.move(cam.rotate_yaw(c, TURN), right=0.4), FLAT
 
 
-@_figure("fig05", f"camera turned left 2x{TURN} rad, moved left 0.5 and forward 0.5 (report 3)")
+@_figure("fig05", f"camera moved left 0.3 and forward 1.0, turned left {TURN} rad (report 3)")
 def _fig05(c):
-    return cornell_scene(), cam.move(cam.rotate_yaw(c, -2 * TURN), right=-0.5, forward=0.5), FLAT
+    return cornell_scene(), cam.rotate_yaw(cam.move(c, right=-0.3, forward=1.0), -TURN), FLAT
 
 
 @_figure("fig06", f"camera moved forward by {FORWARD} (report 3)")

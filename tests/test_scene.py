@@ -1,0 +1,94 @@
+"""scene.py: validation at the edge names the field and the fix; pytree structure."""
+
+import jax
+import numpy as np
+import pytest
+
+import jaxrt
+from jaxrt import SceneError, make_material, make_scene
+from jaxrt.scenes.cornell import cornell_triangles
+
+TRI = [[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]
+
+
+def scene(**kw):
+    args = dict(triangles=TRI, materials=[make_material()])
+    args.update(kw)
+    return make_scene(**args)
+
+
+def test_cornell_box_has_thirty_triangles_in_the_unit_cube():
+    tris, names = cornell_triangles()
+    assert tris.shape == (30, 3, 3)
+    assert np.abs(tris).max() == 1.0
+    assert names.count("short block") == names.count("tall block") == 10
+    s = jaxrt.cornell_scene()
+    assert s.triangles.count == 30 and not s.has_spheres
+    assert s.materials.kinds == ("diffuse",) * 7
+
+
+def test_floor_is_at_plus_y_and_its_normal_points_up():
+    s = jaxrt.cornell_scene()
+    floor = np.asarray(s.triangles.vertices[:2])
+    np.testing.assert_array_equal(floor[..., 1], 1.0)
+    # normalize(cross(v2 - v0, v1 - v0)) points into the room, i.e. towards -y.
+    np.testing.assert_allclose(np.asarray(s.triangles.normal[:2]), [[0, -1, 0]] * 2, atol=1e-7)
+
+
+def test_scene_is_a_pytree_with_static_material_kinds():
+    s = jaxrt.cornell_scene(spheres=True)
+    leaves, tree = jax.tree_util.tree_flatten(s)
+    assert all(isinstance(x, jax.Array) for x in leaves)
+    rebuilt = jax.tree_util.tree_unflatten(tree, leaves)
+    assert rebuilt.materials.kinds == s.materials.kinds
+    # kinds are aux data: they are not leaves and they are part of the tree's identity
+    other = s.replace(materials=s.materials.__class__(
+        s.materials.albedo, s.materials.ior, s.materials.reflectance, s.materials.absorption,
+        kinds=("mirror",) + s.materials.kinds[1:]))
+    assert jax.tree_util.tree_structure(other) != tree
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(triangles=[[[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]]), r"triangles\[0, 2, 1\]"),
+        (dict(triangles=[[[0, 0, 0], [1, 0, 0], [2, 0, 0]]]), r"triangles\[0\]: degenerate"),
+        (dict(triangles=[[0, 0, 0]]), "triangles: expected shape"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=[-1.0]), r"spheres_radius\[0\] is -1.0"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=[0.0]), r"spheres_radius\[0\]"),
+        (dict(spheres_center=[[0, 0, np.inf]], spheres_radius=[1.0]), r"spheres_center\[0, 2\]"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=[1.0, 2.0]), "spheres_radius: expected 1"),
+        (dict(materials=[make_material("plastic")]), r"materials\[0\].kind: unknown material 'plastic'"),
+        (dict(materials=[make_material(albedo=(1, -1, 0))]), r"materials\[0\].albedo.*negative"),
+        (dict(materials=[make_material(ior=0.5)]), r"materials\[0\].ior"),
+        (dict(materials=[make_material(reflectance=1.5)]), r"materials\[0\].reflectance"),
+        (dict(materials=[]), "materials: the scene needs"),
+        (dict(triangle_material=[3]), "triangle_material: material id 3 is out of range"),
+        (dict(triangle_material=[0.5]), "triangle_material: material ids must be integers"),
+        (dict(light_position=(0, 0)), "light_position: expected three numbers"),
+        (dict(light_position=(0, np.nan, 0)), "light_position.*not finite"),
+        (dict(light_power=(-1, 0, 0)), "light_power.*negative"),
+        (dict(triangles=None), "the scene is empty"),
+    ],
+)
+def test_bad_scene_input_names_the_field(kwargs, field):
+    with pytest.raises(SceneError, match=field):
+        scene(**kwargs)
+
+
+@pytest.mark.parametrize("w, h, field", [(0, 10, "width"), (10, -1, "height"), (10.5, 10, "width"), (10, 10**6, "height")])
+def test_bad_image_size_names_the_field(w, h, field):
+    with pytest.raises(SceneError, match=field):
+        jaxrt.make_camera(w, h)
+
+
+def test_unknown_preset_lists_the_known_ones():
+    with pytest.raises(SceneError, match="unknown scene 'fig99'.*cornell"):
+        jaxrt.get_preset("fig99")
+
+
+def test_every_preset_builds_and_renders_finite(tmp_path):
+    for name in jaxrt.PRESETS:
+        p = jaxrt.get_preset(name, 6, 6)
+        image = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
+        assert np.isfinite(image).all() and image.max() > 0, name
