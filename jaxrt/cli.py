@@ -76,7 +76,9 @@ def _render(args) -> int:
     changes = {k: getattr(args, k) for k in ("method", "kernel") if getattr(args, k) is not None}
     settings = settings.replace(**changes)
     start = time.perf_counter()
-    image = render_tiles(preset.scene, preset.camera, settings, progress=False if args.no_progress else None)
+    image = render_tiles(
+        preset.scene, preset.camera, settings, progress=False if args.no_progress else None, seed=args.seed
+    )
     seconds = time.perf_counter() - start
     path = io.save_image(args.out, image)
     print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}", file=sys.stderr)

@@ -19,13 +19,16 @@ import jax.numpy as jnp
 
 from ._types import Array, Image
 from .camera import Camera, primary_rays
-from .integrators import report
+from .integrators import report, whitted
 from .scene import Scene, SceneError
 from .trace import make_intersector
 
 SHADINGS = ("flat", "direct")
 METHODS = ("inverse", "moller-trumbore")
 KERNELS = ("plain", "fast")
+MODELS = ("report", "physical")
+BRANCHINGS = ("tree", "stochastic")
+MAX_SPP = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,20 @@ class Settings:
       kernel: ``"fast"`` (:mod:`jaxrt.accel`) or ``"plain"`` (vmap of the
         one-ray reference functions).
       chunk_size: pixels traced together; bounds peak memory.
+      model: ``"report"`` (the report's formulas, approximations included) or
+        ``"physical"`` (Lambert ``rho / pi``, exact Fresnel).
+      max_bounces: bounces after the camera ray (§7); a path still going
+        after that returns the void colour.
+      min_weight: rays carrying less than this share of a pixel stop (§12.3).
+      branching: ``"tree"`` (``slots`` heaviest branches per pixel, exact
+        while the ray tree fits) or ``"stochastic"`` (one branch drawn by
+        weight, unbiased, ``spp`` paths per pixel).
+      slots, spp: see ``branching``.
+      compact: trace only live rays after the first bounce, in batches of
+        this fraction of the slots (0 traces every slot every bounce).
+      early_exit: stop a chunk's bounce loop once all its rays have ended
+        (``False`` runs all ``max_bounces`` iterations, which reverse-mode
+        differentiation needs).
     """
 
     shading: str = "direct"
@@ -47,25 +64,45 @@ class Settings:
     method: str = "moller-trumbore"
     kernel: str = "plain"
     chunk_size: int = 1 << 16
+    model: str = "report"
+    max_bounces: int = 10
+    min_weight: float = 1e-4
+    branching: str = "tree"
+    slots: int = 8
+    spp: int = 1
+    compact: float = 0.25
+    early_exit: bool = True
 
     def __post_init__(self):
-        for name, allowed in (("shading", SHADINGS), ("method", METHODS), ("kernel", KERNELS)):
+        for name, allowed in (
+            ("shading", SHADINGS), ("method", METHODS), ("kernel", KERNELS), ("model", MODELS),
+            ("branching", BRANCHINGS),
+        ):
             value = getattr(self, name)
             if value not in allowed:
                 raise SceneError(f"{name}: unknown {name} {value!r}; use one of {', '.join(allowed)}")
-        if not isinstance(self.chunk_size, int) or not 1 <= self.chunk_size <= 1 << 22:
-            raise SceneError(f"chunk_size: {self.chunk_size!r} is out of range; use 1..{1 << 22}")
+        ints = (("chunk_size", 1, 1 << 22), ("max_bounces", 0, 1000), ("slots", 1, 256), ("spp", 1, MAX_SPP))
+        for name, lo, hi in ints:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise SceneError(f"{name}: {value!r} is out of range; use a whole number in {lo}..{hi}")
+        for name, lo, hi in (("min_weight", 0.0, 1.0), ("compact", 0.0, 1.0)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not lo <= value <= hi:
+                raise SceneError(f"{name}: {value!r} is out of range; use a number in [{lo}, {hi}]")
 
     def replace(self, **changes) -> "Settings":
         return dataclasses.replace(self, **changes)
 
 
-def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array) -> Array:
+def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array, seed=0) -> Array:
     """Colour ``(N, 3)`` of flat pixel indices ``pixel (N,)`` (row-major, row 0 at the top)."""
     px = (pixel % camera.width).astype(jnp.float32) + 0.5
     py = (pixel // camera.width).astype(jnp.float32) + 0.5
     o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
     intersector = make_intersector(settings.kernel, settings.method)
+    if whitted.needs_bounces(scene):  # static: diffuse scenes compile no bounce loop
+        return whitted.radiance(scene, o, d, settings, intersector, pixel, seed)
     return report.radiance(scene, o, d, settings, intersector)
 
 
@@ -81,10 +118,15 @@ def _chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:
     return out.reshape(n_chunks * chunk, -1)[:n]
 
 
-def render_image(scene: Scene, camera: Camera, settings: Settings = Settings()) -> Image:
-    """Render one frame: ``(H, W, 3)`` linear float32 RGB. Pure; jit and vmap freely."""
+def render_image(scene: Scene, camera: Camera, settings: Settings = Settings(), seed=0) -> Image:
+    """Render one frame: ``(H, W, 3)`` linear float32 RGB. Pure; jit and vmap freely.
+
+    ``seed`` (traced: a new seed does not recompile) drives every random
+    choice; each pixel's numbers depend only on the seed and the pixel.
+    """
     n = camera.width * camera.height
-    out = _chunked(lambda ids: render_pixels(scene, camera, settings, ids), n, settings.chunk_size)
+    seed = jnp.asarray(seed, jnp.uint32)
+    out = _chunked(lambda ids: render_pixels(scene, camera, settings, ids, seed), n, settings.chunk_size)
     return out.reshape(camera.height, camera.width, 3)
 
 
@@ -93,10 +135,11 @@ render = jax.jit(render_image, static_argnames="settings")
 
 
 @jax.jit(static_argnames=("settings", "size"))
-def _render_tile(scene, camera, settings, start, size):
+def _render_tile(scene, camera, settings, start, size, seed):
     n = camera.width * camera.height
     ids = jnp.minimum(start + jnp.arange(size, dtype=jnp.int32), n - 1)
-    return _chunked(lambda i: render_pixels(scene, camera, settings, ids[i]), size, settings.chunk_size)
+    seed = jnp.asarray(seed, jnp.uint32)
+    return _chunked(lambda i: render_pixels(scene, camera, settings, ids[i], seed), size, settings.chunk_size)
 
 
 def render_tiles(
@@ -106,6 +149,7 @@ def render_tiles(
     *,
     tile_size: int = 1 << 18,
     progress: bool | None = None,
+    seed: int = 0,
 ) -> Image:
     """``render_image`` tile by tile from Python, with a tqdm progress bar.
 
@@ -124,7 +168,7 @@ def render_tiles(
     bar = tqdm(total=n, unit="px", unit_scale=True, disable=not show, desc="render")
     for k in range(n_tiles):
         out[k * tile_size : (k + 1) * tile_size] = np.asarray(
-            _render_tile(scene, camera, settings, jnp.int32(k * tile_size), tile_size)
+            _render_tile(scene, camera, settings, jnp.int32(k * tile_size), tile_size, seed)
         )
         bar.update(min(tile_size, n - k * tile_size))
     bar.close()

@@ -116,6 +116,10 @@ class Materials:
         """Whether any row has one of ``kinds`` (a static, trace-time fact)."""
         return any(k in kinds for k in self.kinds)
 
+    def is_kind(self, *kinds: str) -> Array:
+        """``(M,)`` bool constant: which rows have one of ``kinds``."""
+        return jnp.asarray([k in kinds for k in self.kinds], dtype=bool)
+
 
 @_pytree
 class PointLight:

@@ -46,17 +46,35 @@ def cornell_scene(
     spheres: bool = False,
     light_position=LIGHT_POSITION,
     light_power=LIGHT_POWER,
+    materials: dict | None = None,
+    colours: dict | None = None,
+    void=(0.0, 0.0, 0.0),
 ) -> Scene:
-    """The course Cornell box (30 triangles), optionally all-white and with the fig. 15 spheres."""
+    """The course Cornell box (30 triangles), optionally all-white and with the fig. 15 spheres.
+
+    ``materials`` maps a surface name (``"tall block"``, ``"floor sphere"``, ...)
+    to a :func:`make_material` row that replaces its diffuse default;
+    ``colours`` maps colour names to new linear RGB values.
+    """
+    palette = dict(COLOURS, **(colours or {}))
+    overrides = materials or {}
     tris, names = cornell_triangles()
-    colour_names = [c for _, c in SURFACES]
     surface_index = {s: i for i, (s, _) in enumerate(SURFACES)}
-    materials = [make_material("diffuse", (1.0, 1.0, 1.0) if white else COLOURS[c]) for c in colour_names]
+    unknown = set(overrides) - set(surface_index) - {s["name"] for s in SPHERES}
+    if unknown:
+        raise SceneError(f"materials: unknown surface {sorted(unknown)[0]!r}; use one of "
+                         f"{', '.join([*surface_index, *(s['name'] for s in SPHERES)])}")
+
+    def material(surface: str, colour: str) -> dict:
+        default = make_material("diffuse", (1.0, 1.0, 1.0) if white else palette[colour])
+        return overrides.get(surface, default)
+
+    materials = [material(name, c) for name, c in SURFACES]
     tri_mat = [surface_index[n] for n in names]
     centers = radii = sph_mat = None
     if spheres:
         for s in SPHERES:
-            materials.append(make_material("diffuse", (1.0, 1.0, 1.0) if white else COLOURS[s["colour"]]))
+            materials.append(material(s["name"], s["colour"]))
         centers = [s["center"] for s in SPHERES]
         radii = [s["radius"] for s in SPHERES]
         sph_mat = list(range(len(SURFACES), len(SURFACES) + len(SPHERES)))
@@ -70,6 +88,7 @@ def cornell_scene(
         light_position=light_position,
         light_power=light_power,
         ambient=ambient,
+        void=void,
     )
 
 
@@ -175,6 +194,63 @@ def _fig14(c):
 @_figure("fig15", "fig14 with two diffuse spheres (report 5)")
 def _fig15(c):
     return cornell_scene(spheres=True), c, SHADOWS
+
+
+MIRROR = make_material("mirror", (1.0, 1.0, 1.0))
+GLASS = make_material("glass", (1.0, 1.0, 1.0), ior=1.52)
+SMOKED_GLASS = make_material("glass", (1.0, 1.0, 1.0), ior=1.52, absorption=0.05)
+FRESNEL_GLASS = make_material("glass_fresnel", (1.0, 1.0, 1.0), ior=1.52)
+SPECULAR = Settings(shading="direct", shadows=True, max_bounces=10)
+
+#: Fig. 29's changed colours (the report changes the void and the diffuse
+#: colours without giving them): softer walls and a pale blue void.
+FIG29_COLOURS = {
+    "red": (0.63, 0.16, 0.13),
+    "yellow": (0.70, 0.62, 0.22),
+    "green": (0.22, 0.55, 0.25),
+    "cyan": (0.30, 0.60, 0.65),
+    "blue": (0.20, 0.25, 0.60),
+    "purple": (0.50, 0.25, 0.60),
+    "white": (0.70, 0.70, 0.68),
+}
+FIG29_VOID = (0.55, 0.65, 0.80)
+
+
+@_figure("fig16", "mirror sphere in the right wall and a mirror tall block (report 7)")
+def _fig16(c):
+    scene = cornell_scene(spheres=True, materials={"wall sphere": MIRROR, "tall block": MIRROR})
+    return scene, c, SPECULAR
+
+
+@_figure("fig17", "refraction only through a glass short block, mirror tall block (report 8)")
+def _fig17(c):
+    scene = cornell_scene(spheres=True, materials={"short block": GLASS, "tall block": MIRROR, "wall sphere": MIRROR})
+    return scene, c, SPECULAR
+
+
+@_figure("fig17_smoked", "fig17 with 5% of the refracted light lost on entering the glass (report 8)")
+def _fig17_smoked(c):
+    scene = cornell_scene(
+        spheres=True, materials={"short block": SMOKED_GLASS, "tall block": MIRROR, "wall sphere": MIRROR}
+    )
+    return scene, c, SPECULAR
+
+
+@_figure("fig29", "glass refraction and reflection, semi-specular, 20 bounces, new colours (report 10)")
+def _fig29(c):
+    semi = make_material("semi_specular", FIG29_COLOURS["blue"], reflectance=0.8)
+    scene = cornell_scene(
+        spheres=True,
+        colours=FIG29_COLOURS,
+        void=FIG29_VOID,
+        materials={
+            "short block": FRESNEL_GLASS,
+            "floor sphere": FRESNEL_GLASS,
+            "wall sphere": MIRROR,
+            "tall block": semi,
+        },
+    )
+    return scene, c, SPECULAR.replace(max_bounces=20)
 
 
 PRESETS: dict[str, str] = {name: desc for name, (desc, _) in _FIGURES.items()}

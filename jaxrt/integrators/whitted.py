@@ -1,0 +1,276 @@
+"""Bounded Whitted recursion (report §7, §8, §10) as a loop over bounce depth.
+
+The report's recursive ``trace(ray)`` becomes a loop whose state is a fixed
+number of weighted ray *slots* per pixel (:class:`Paths`). Each iteration
+intersects every live slot, adds ``weight * local colour`` to its pixel, and
+replaces the slot by its children (reflected and/or refracted rays) with the
+weights of the report's equations:
+
+* mirror (§7): reflection, weight ``w``;
+* glass (§8): refraction, weight ``w (1 - absorption)`` on entering (5 %
+  smoked glass); total internal reflection reflects with weight ``w``;
+* glass_fresnel (§10, eq. 12): refraction ``w T`` and reflection
+  ``w (1 - T)``, ``T = cos2_theta`` of eq. 8 (``model="report"``) or one minus
+  the exact Fresnel reflectance (``model="physical"``);
+* semi_specular (eq. 13 as printed): ``r`` of the local colour plus a
+  reflection of weight ``w (1 - r)``;
+* diffuse, emitter and misses end the path.
+
+Glass splits a ray in two, so the recursion is a tree. ``branching="tree"``
+keeps the ``slots`` heaviest children per pixel (exact while the tree has at
+most ``slots`` live branches at every depth); ``"stochastic"`` follows one
+child, chosen with probability proportional to its weight and reweighted so
+the estimate is unbiased, and averages ``spp`` such paths.
+
+Children lighter than ``min_weight`` are not spawned (§12.3). A path still
+alive after ``max_bounces`` bounces returns the void colour, as the report
+returns its default value. Each chunk's loop stops as soon as all its slots
+have ended, and only live slots are traced: they are compacted into batches
+of static size (``settings.compact``), with as many batches as needed, so
+dead rays cost almost nothing and no live ray is ever dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .. import optics, sampling
+from .._types import Array
+from ..shading import spawn, surface
+from .report import local_colour
+
+#: Kinds that make a ray continue; a scene with none of them compiles no loop.
+SPECULAR_KINDS = ("mirror", "glass", "glass_fresnel", "semi_specular")
+REFRACTIVE_KINDS = ("glass", "glass_fresnel")
+
+
+def needs_bounces(scene) -> bool:
+    """Whether the scene has any material that continues a ray (a static fact)."""
+    return scene.materials.has(*SPECULAR_KINDS)
+
+
+class Paths(NamedTuple):
+    """Named per-slot state of the bounce loop, all ``(M, ...)``."""
+
+    origin: Array  # (M, 3)
+    direction: Array  # (M, 3) unit
+    weight: Array  # (M,) in [0, 1]: the share of the pixel this ray carries
+    inside: Array  # (M,) bool: the ray travels inside a glass medium
+    alive: Array  # (M,) bool
+
+
+class Children(NamedTuple):
+    """Up to two children per ray: index 0 reflected, 1 refracted. ``(M, 2, ...)``."""
+
+    origin: Array
+    direction: Array
+    weight: Array
+    inside: Array
+
+
+class Stats(NamedTuple):
+    """Per-pixel diagnostics: deepest bounce reached and ray segments traced."""
+
+    depth: Array  # (N,) int32
+    segments: Array  # (N,) int32
+
+
+def _shade(scene, p: Paths, settings, intersector):
+    """One bounce for rays ``p`` (all treated as live): ``(contribution (M, 3), Children)``."""
+    mats = scene.materials
+    srf = surface(scene, p.origin, p.direction, intersector.closest(scene, p.origin, p.direction))
+    m = srf.material
+    kind = lambda *k: mats.is_kind(*k)[m] & srf.hit  # noqa: E731
+    w = jnp.where(p.alive, p.weight, 0.0)
+
+    # What this hit gives its pixel now.
+    local_weight = jnp.where(kind("diffuse"), 1.0, 0.0)
+    if mats.has("semi_specular"):
+        local_weight = jnp.where(kind("semi_specular"), mats.reflectance[m], local_weight)
+    if mats.has("diffuse", "semi_specular"):
+        colour = local_weight[:, None] * local_colour(scene, srf, settings, intersector)
+    else:
+        colour = jnp.zeros_like(srf.point)
+    if mats.has("emitter"):
+        colour = jnp.where(kind("emitter")[:, None], scene.light.power, colour)
+    colour = jnp.where(srf.hit[:, None], colour, scene.void)
+    contribution = w[:, None] * colour
+
+    # Reflected child.
+    refl_w = jnp.where(kind("mirror"), 1.0, 0.0)
+    if mats.has("semi_specular"):
+        refl_w = jnp.where(kind("semi_specular"), 1.0 - mats.reflectance[m], refl_w)
+    refl_dir = optics.reflect(p.direction, srf.normal)
+    refl_org = spawn(srf.point, srf.normal, srf.t, +1)
+    zero = jnp.zeros_like(w)
+    if not mats.has(*REFRACTIVE_KINDS):  # static: no refraction code at all
+        return contribution, Children(
+            refl_org[:, None].repeat(2, 1),
+            refl_dir[:, None].repeat(2, 1),
+            jnp.stack([w * refl_w, zero], 1),
+            jnp.stack([p.inside, p.inside], 1),
+        )
+
+    with jax.named_scope("refraction"):
+        ori = optics.orient(p.direction, srf.geometric_normal, mats.ior[m])
+        refr_dir, tir = optics.refract(p.direction, ori.normal, ori.eta)
+        refr_org = spawn(srf.point, ori.normal, srf.t, -1)
+        loss = jnp.where(ori.entering, mats.absorption[m], 0.0)
+        # glass (§8): all light refracts, or all reflects under TIR
+        is_glass = kind("glass")
+        refr_w = jnp.where(is_glass & ~tir, 1.0 - loss, 0.0)
+        refl_w = jnp.where(is_glass & tir, 1.0, refl_w)
+        if mats.has("glass_fresnel"):
+            if settings.model == "physical":
+                T = 1.0 - optics.fresnel_dielectric(ori.cos_i, ori.eta).r
+            else:  # the report's eq. 8 number used as a transmittance (eq. 12)
+                T = jnp.clip(optics.cos2_transmitted(ori.cos_i, ori.eta), 0.0, 1.0)
+            T = jnp.where(tir, 0.0, T)
+            is_fresnel = kind("glass_fresnel")
+            refr_w = jnp.where(is_fresnel, T * (1.0 - loss), refr_w)
+            refl_w = jnp.where(is_fresnel, 1.0 - T, refl_w)
+        inside_after = jnp.where(is_glass | kind("glass_fresnel"), ori.entering, p.inside)
+    return contribution, Children(
+        jnp.stack([refl_org, refr_org], 1),
+        jnp.stack([refl_dir, refr_dir], 1),
+        jnp.stack([w * refl_w, w * refr_w], 1),
+        jnp.stack([p.inside, inside_after], 1),
+    )
+
+
+def _shade_compacted(scene, p: Paths, settings, intersector):
+    """``_shade`` on the live slots only, in batches of static size; exact for any count."""
+    M = p.alive.shape[0]
+    B = min(M, max(settings.compact, 1))
+    order = jnp.nonzero(p.alive, size=M, fill_value=M)[0]  # live slots first
+    live = jnp.sum(p.alive)
+    contribution = jnp.zeros((M, 3), jnp.float32)
+    children = Children(
+        jnp.zeros((M, 2, 3)), jnp.zeros((M, 2, 3)), jnp.zeros((M, 2)), jnp.zeros((M, 2), bool)
+    )
+
+    def batch(k, acc):
+        contribution, children = acc
+        idx = jax.lax.dynamic_slice_in_dim(order, k * B, B)
+        take = jnp.minimum(idx, M - 1)
+        sub = jax.tree.map(lambda a: a[take], p)
+        sub = sub._replace(alive=sub.alive & (idx < M))
+        c, ch = _shade(scene, sub, settings, intersector)
+        contribution = contribution.at[idx].set(c, mode="drop")
+        children = jax.tree.map(lambda full, part: full.at[idx].set(part, mode="drop"), children, ch)
+        return contribution, children
+
+    n_batches = (live + B - 1) // B
+    return jax.lax.fori_loop(0, n_batches, batch, (contribution, children))
+
+
+def _select(children: Children, min_weight, n_rows: int, slots: int, u=None) -> Paths:
+    """The next slots from ``(M, 2)`` children.
+
+    Tree mode (``u is None``): per row (pixel), the ``slots`` heaviest of its
+    children. Stochastic (``slots == 1``, uniforms ``u (M,)``): one child per
+    ray, drawn with probability proportional to its weight and given the sum
+    of both weights, so the expected contribution is unchanged.
+    """
+    if u is not None:
+        w = children.weight
+        total = w[:, 0] + w[:, 1]
+        pick = jnp.where(u * total < w[:, 0], 0, 1)
+        take = lambda a: jnp.take_along_axis(a, pick.reshape((-1, 1) + (1,) * (a.ndim - 2)), 1)[:, 0]  # noqa: E731
+        return Paths(
+            take(children.origin), take(children.direction), total, take(children.inside),
+            total >= jnp.maximum(min_weight, 1e-30),
+        )
+    per_row = jax.tree.map(lambda a: a.reshape((n_rows, -1) + a.shape[2:]), children)
+    candidates = per_row.weight.shape[1]
+    if candidates < slots:  # first bounce: 2 children into `slots` slots
+        pad = lambda a: jnp.pad(a, [(0, 0), (0, slots - candidates)] + [(0, 0)] * (a.ndim - 2))  # noqa: E731
+        per_row = jax.tree.map(pad, per_row)
+    elif candidates > slots:
+        _, which = jax.lax.top_k(per_row.weight, slots)
+        pick = lambda a: jnp.take_along_axis(a, which.reshape(which.shape + (1,) * (a.ndim - 2)), 1)  # noqa: E731
+        per_row = jax.tree.map(pick, per_row)
+    flat = jax.tree.map(lambda a: a.reshape((n_rows * slots,) + a.shape[2:]), per_row)
+    return Paths(
+        flat.origin, flat.direction, flat.weight, flat.inside, flat.weight >= jnp.maximum(min_weight, 1e-30)
+    )
+
+
+def _single_child(children: Children) -> Children:
+    """Without glass_fresnel a ray has at most one child: fold the pair into slot 0."""
+    pick = jnp.where(children.weight[:, 0] > 0, 0, 1)
+    take = lambda a: jnp.take_along_axis(a, pick.reshape((-1, 1) + (1,) * (a.ndim - 2)), 1)  # noqa: E731
+    one = Children(*(take(a) for a in children))
+    return one._replace(weight=children.weight.sum(1, keepdims=True))
+
+
+def radiance(scene, o: Array, d: Array, settings, intersector, pixel: Array, seed, return_stats=False):
+    """Colour ``(N, 3)`` of camera rays ``o (3,) | (N, 3)``, ``d (N, 3)`` through pixels ``pixel (N,)``."""
+    N = d.shape[0]
+    splits = scene.materials.has("glass_fresnel")
+    stochastic = settings.branching == "stochastic" and splits
+    S = settings.spp if stochastic else 1
+    K = 1 if (stochastic or not splits) else settings.slots
+
+    o = jnp.broadcast_to(o, d.shape)
+    pix = jnp.repeat(pixel, S)  # (N*S,) pixel of each sample
+    sample = jnp.tile(jnp.arange(S), N)
+    start = Paths(
+        jnp.repeat(o, S, 0), jnp.repeat(d, S, 0), jnp.ones((N * S,)), jnp.zeros((N * S,), bool),
+        jnp.ones((N * S,), bool),
+    )
+    n_paths = N * S  # tree mode: pixels; stochastic: pixel samples
+    draw = lambda depth: sampling.uniform(seed, pix, sample, depth, sampling.STREAM_BRANCH)  # noqa: E731
+
+    def children_to_paths(ch, depth):
+        if not splits:
+            return _select(_single_child(ch), settings.min_weight, n_paths, 1)
+        if stochastic:
+            return _select(ch, settings.min_weight, n_paths, 1, draw(depth))
+        return _select(ch, settings.min_weight, n_paths, K)
+
+    # Depth 0: every camera ray is live, so no compaction.
+    contribution, ch = _shade(scene, start, settings, intersector)
+    accum = contribution.reshape(n_paths, 1, 3).sum(1)
+    paths = children_to_paths(ch, 0) if settings.max_bounces > 0 else None
+    segments = jnp.ones((n_paths,), jnp.int32)
+    depth_reached = jnp.zeros((n_paths,), jnp.int32)
+    k = K  # live slots per path from the first bounce on
+    if paths is None:  # max_bounces == 0: a continuing ray ends in the void
+        leftover = ch.weight.sum(1)
+        accum = accum + leftover[:, None] * scene.void
+    else:
+        shade = _shade_compacted if settings.compact else _shade
+
+        def body(carry):
+            depth, paths, accum, segments, depth_reached = carry
+            live = paths.alive.reshape(n_paths, k)
+            segments = segments + live.sum(1).astype(jnp.int32)
+            depth_reached = jnp.where(live.any(1), depth, depth_reached)
+            contribution, ch = shade(scene, paths, settings, intersector)
+            accum = accum + contribution.reshape(n_paths, k, 3).sum(1)
+            paths = children_to_paths(ch, depth)
+            return depth + 1, paths, accum, segments, depth_reached
+
+        def cond(carry):
+            depth, paths = carry[0], carry[1]
+            return (depth <= settings.max_bounces) & jnp.any(paths.alive)
+
+        carry = (jnp.int32(1), paths, accum, segments, depth_reached)
+        if settings.early_exit:
+            carry = jax.lax.while_loop(cond, body, carry)
+        else:  # a scan of fixed length: differentiable in reverse mode
+            carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: body(c), carry)
+        _, paths, accum, segments, depth_reached = carry
+        # Rays still alive past max_bounces return the void colour.
+        leftover = jnp.where(paths.alive, paths.weight, 0.0).reshape(n_paths, k).sum(1)
+        accum = accum + leftover[:, None] * scene.void
+
+    colour = accum.reshape(N, S, 3).mean(1)
+    if return_stats:
+        return colour, Stats(depth_reached.reshape(N, S).max(1), segments.reshape(N, S).sum(1))
+    return colour

@@ -1,0 +1,46 @@
+"""Counter-based random numbers: one uniform per (seed, pixel, sample, depth, stream).
+
+A number depends only on those integers, never on how pixels are batched,
+chunked or split over devices, so the same seed gives the same image
+everywhere. The hash is ``lowbias32`` (C. Wellons, "Hash Prospector", 2018;
+bias 0.17 on its avalanche test), chained over the inputs; the notes in
+``../shared/notes`` measured an integer hash 2.4x faster than threefry here.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ._types import Array
+
+#: Distinct streams so that two uses at the same depth are independent.
+STREAM_BRANCH = 1
+STREAM_PIXEL_X = 2
+STREAM_PIXEL_Y = 3
+STREAM_LIGHT_X = 4
+STREAM_LIGHT_Y = 5
+
+
+def lowbias32(x: Array) -> Array:
+    """A 32-bit integer mixing function with a low avalanche bias."""
+    x = x.astype(jnp.uint32)
+    x ^= x >> 16
+    x *= jnp.uint32(0x7FEB352D)
+    x ^= x >> 15
+    x *= jnp.uint32(0x846CA68B)
+    x ^= x >> 16
+    return x
+
+
+def hash_ints(*values) -> Array:
+    """Hash a tuple of integer arrays (broadcast together) to ``uint32``."""
+    h = jnp.uint32(0x9E3779B9)
+    for v in values:
+        h = lowbias32(h ^ jnp.asarray(v).astype(jnp.uint32))
+    return h
+
+
+def uniform(seed, pixel, sample=0, depth=0, stream=0) -> Array:
+    """A float32 in ``[0, 1)`` from the top 24 bits of the hash (exactly representable)."""
+    bits = hash_ints(seed, pixel, sample, depth, stream) >> 8
+    return bits.astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
