@@ -37,6 +37,32 @@ def _positive_int(name):
     return parse
 
 
+def _nonnegative_int(name):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be 0 or more, got {value}")
+        return value
+
+    return parse
+
+
+def _fraction(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not 0.0 <= value <= 1.0:
+            raise argparse.ArgumentTypeError(f"{name} must be between 0 and 1, got {value}")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxrt", description="A functional raytracer in JAX.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
@@ -49,7 +75,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--method", choices=("inverse", "moller-trumbore"), default=None,
                    help="triangle test: report §1 matrix inverse or §6 Möller-Trumbore (default)")
     r.add_argument("--kernel", choices=("plain", "fast"), default=None, help="intersection kernel")
-    r.add_argument("--seed", type=int, default=0, help="random seed (same seed, same image)")
+    r.add_argument("--seed", type=_nonnegative_int("--seed"), default=0, help="random seed (same seed, same image)")
+    r.add_argument("--max-bounces", type=_nonnegative_int("--max-bounces"), default=None,
+                   help="bounces after the camera ray (mirrors, glass); default from the scene")
+    r.add_argument("--min-weight", type=_fraction("--min-weight"), default=None,
+                   help="stop rays carrying less than this share of a pixel (default 1e-4)")
+    r.add_argument("--branching", choices=("tree", "stochastic"), default=None,
+                   help="glass ray tree: keep the heaviest --slots branches, or follow one at random")
+    r.add_argument("--slots", type=_positive_int("--slots"), default=None, help="ray slots per pixel (tree)")
+    r.add_argument("--spp", type=_positive_int("--spp"), default=None, help="paths per pixel (stochastic)")
+    r.add_argument("--model", choices=("report", "physical"), default=None,
+                   help="the report's formulas, or Lambert and exact Fresnel")
     r.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     r.add_argument("--no-cache", action="store_true", help="do not use the persistent compilation cache")
     return parser
@@ -73,7 +109,8 @@ def _render(args) -> int:
 
     preset = get_preset(args.scene, args.width, args.height)
     settings = preset.settings
-    changes = {k: getattr(args, k) for k in ("method", "kernel") if getattr(args, k) is not None}
+    names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model")
+    changes = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     settings = settings.replace(**changes)
     start = time.perf_counter()
     image = render_tiles(

@@ -60,6 +60,11 @@ def test_method_flag_selects_the_triangle_test(tmp_path, capsys):
         (["--method", "cramer"], "invalid choice: 'cramer'"),
         (["--out", "x.jpg"], "unknown image format '.jpg'"),
         (["--out", "/nonexistent-folder/x.png"], "does not exist"),
+        (["--max-bounces", "-1"], "--max-bounces must be 0 or more"),
+        (["--min-weight", "2"], "--min-weight must be between 0 and 1"),
+        (["--branching", "bfs"], "invalid choice: 'bfs'"),
+        (["--spp", "100000000"], "spp: 100000000 is out of range"),
+        (["--slots", "0"], "--slots must be at least 1"),
     ],
 )
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, args, message):
@@ -69,6 +74,15 @@ def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, args, message)
     assert message in err
     assert len(err.strip().splitlines()) == 1 and err.startswith("jaxrt: error: ")
     assert "Traceback" not in err
+
+
+def test_bounce_flags_reach_the_renderer(tmp_path, capsys):
+    a, b = tmp_path / "a.npy", tmp_path / "b.npy"
+    base = ["render", "--scene", "fig29", *SIZE, "--no-progress"]
+    assert run(capsys, *base, "--out", str(a), "--max-bounces", "0")[0] == 0
+    assert run(capsys, *base, "--out", str(b), "--max-bounces", "5", "--branching", "stochastic",
+               "--spp", "2", "--seed", "3", "--min-weight", "0.001", "--model", "physical")[0] == 0
+    assert np.abs(np.load(a) - np.load(b)).max() > 1e-3
 
 
 def test_unwritable_folder(tmp_path, capsys):
