@@ -118,7 +118,9 @@ def move(camera: Camera, right=0.0, down=0.0, forward=0.0) -> Camera:
 def look_at(camera: Camera, target, up=(0.0, -1.0, 0.0)) -> Camera:
     """Point the camera at ``target``; ``up`` is -y by the lab's y-down convention."""
     fwd = normalize(jnp.asarray(target, jnp.float32) - camera.position)
-    right = normalize(jnp.cross(fwd, -jnp.asarray(up, jnp.float32)))
+    # (right, down, forward) is right-handed (right x down = forward, as for
+    # the identity), so right = down x forward with down = -up.
+    right = normalize(jnp.cross(-jnp.asarray(up, jnp.float32), fwd))
     down = jnp.cross(fwd, right)
     return dataclasses.replace(camera, rotation=jnp.stack([right, down, fwd], axis=1))
 

@@ -1,0 +1,144 @@
+"""The pinhole camera of report §2-§3: eq. 2, moves along the camera axes (eq. 3), rays, field of view."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+import jaxrt
+from jaxrt import camera as cam
+
+#: float32 rotations and positions: a few ulps of 1 (rotations) or of the
+#: coordinates (positions).
+ATOL = 1e-6
+
+angles = st.floats(-10.0, 10.0)
+lengths = st.floats(-5.0, 5.0)
+points = st.tuples(lengths, lengths, lengths)
+
+
+def f64(x) -> np.ndarray:
+    return np.asarray(x, np.float64)
+
+
+def assert_rotation(r):
+    r = f64(r)
+    np.testing.assert_allclose(r.T @ r, np.eye(3), rtol=0, atol=ATOL)
+    np.testing.assert_allclose(np.linalg.det(r), 1.0, rtol=0, atol=ATOL)  # no mirror
+
+
+@settings(max_examples=50)
+@given(angles)
+def test_yaw_matrix_is_eq_2_and_orthonormal(theta):
+    r = f64(cam.yaw_matrix(jnp.float32(theta)))
+    assert_rotation(r)
+    c, s = np.cos(np.float32(theta)), np.sin(np.float32(theta))
+    np.testing.assert_allclose(r, [[c, 0, s], [0, 1, 0], [-s, 0, c]], rtol=0, atol=ATOL)
+
+
+@settings(max_examples=50)
+@given(angles, angles)
+def test_turning_twice_stays_orthonormal_and_adds_angles(a, b):
+    c = cam.rotate_yaw(cam.rotate_yaw(cam.make_camera(8, 8), a), b)
+    assert_rotation(c.rotation)
+    # Yaws about the same axis commute and add; float32 angles of up to 10
+    # rad carry ~1e-6 of rounding each.
+    np.testing.assert_allclose(f64(c.rotation), f64(cam.yaw_matrix(jnp.float32(a + b))), rtol=0, atol=4 * ATOL)
+
+
+@settings(max_examples=50)
+@given(angles, points, lengths, lengths, lengths)
+def test_moves_go_along_the_camera_axes(theta, start, right, down, forward):
+    """Eq. 3: the camera's right, down and forward axes are the columns of R."""
+    c = cam.rotate_yaw(cam.make_camera(8, 8, position=start), theta)
+    r = f64(c.rotation)
+    moved = cam.move(c, right=right, down=down, forward=forward)
+    step = f64(moved.position) - f64(c.position)
+    np.testing.assert_allclose(step, right * r[:, 0] + down * r[:, 1] + forward * r[:, 2], rtol=0, atol=8 * ATOL)
+    np.testing.assert_allclose(f64(moved.rotation), r, rtol=0, atol=0)  # a move does not turn
+    # The named axes are those columns, and forward is where the camera looks.
+    np.testing.assert_allclose(f64(c.right), r[:, 0])
+    np.testing.assert_allclose(f64(c.forward), r[:, 2])
+    _, centre = cam.primary_rays(c, jnp.float32(c.width / 2), jnp.float32(c.height / 2))
+    np.testing.assert_allclose(f64(centre), r[:, 2], rtol=0, atol=ATOL)
+    # Yaw leaves the down axis alone: the camera never rolls or pitches.
+    np.testing.assert_allclose(r[:, 1], [0.0, 1.0, 0.0], rtol=0, atol=ATOL)
+
+
+@settings(max_examples=50)
+@given(angles, lengths)
+def test_light_moves_along_the_camera_axes(theta, step):
+    """The report's WASDQE light keys use the same axes as the camera."""
+    c = cam.rotate_yaw(cam.make_camera(8, 8), theta)
+    scene = jaxrt.get_preset("cornell", 8, 8).scene
+    moved = cam.move_light(scene, c, right=step, forward=-step)
+    delta = f64(moved.light.position) - f64(scene.light.position)
+    r = f64(c.rotation)
+    np.testing.assert_allclose(delta, step * (r[:, 0] - r[:, 2]), rtol=0, atol=8 * ATOL)
+
+
+def test_centre_ray_of_the_default_camera_points_along_plus_z():
+    # Odd size: the centre pixel's centre is the image centre.
+    c = cam.make_camera(65, 65)
+    o, d = cam.primary_rays(c, jnp.float32(32.5), jnp.float32(32.5))
+    np.testing.assert_array_equal(f64(o), [0.0, 0.0, -3.0])
+    np.testing.assert_allclose(f64(d), [0.0, 0.0, 1.0], rtol=0, atol=ATOL)
+    # Even size: the four centre pixels point symmetrically about +z,
+    # right and down for increasing column and row.
+    c = cam.make_camera(64, 64)
+    _, d = cam.primary_rays(c, jnp.float32([31.5, 32.5, 31.5, 32.5]), jnp.float32([31.5, 31.5, 32.5, 32.5]))
+    d = f64(d)
+    np.testing.assert_allclose(d.mean(0) / np.linalg.norm(d.mean(0)), [0.0, 0.0, 1.0], rtol=0, atol=ATOL)
+    assert d[1, 0] > 0 > d[0, 0] and d[2, 1] > 0 > d[0, 1]
+
+
+def test_field_of_view_with_f_equal_to_width_is_53_degrees():
+    """``2 atan(W / 2f)`` with ``f = W`` is ``2 atan(0.5)`` = 53.13 degrees, not the
+    report's printed 90 (its eq. 1 evaluates atan(1), which would need f = W/2)."""
+    want = np.degrees(2 * np.arctan(0.5))
+    np.testing.assert_allclose(want, 53.130102, atol=1e-6)
+    for w, h in ((500, 500), (64, 48)):
+        c = cam.make_camera(w, h)
+        np.testing.assert_allclose(float(c.fov_degrees), want, rtol=1e-6)
+        # The same angle between the rays through the left and right image edges.
+        _, d = cam.primary_rays(c, jnp.float32([0.0, w]), jnp.float32([h / 2, h / 2]))
+        d = f64(d)
+        np.testing.assert_allclose(np.degrees(np.arccos(d[0] @ d[1])), want, rtol=1e-5)
+    # 90 degrees needs f = W / 2.
+    np.testing.assert_allclose(float(cam.make_camera(500, 500, focal=250).fov_degrees), 90.0, rtol=1e-6)
+
+
+@settings(max_examples=50)
+@given(points, points)
+def test_look_at_points_the_forward_axis_at_the_target(position, target):
+    p, t = np.asarray(position), np.asarray(target)
+    to = t - p
+    # Away from degenerate aims: the target not on top of the camera and not
+    # straight up or down (where "up" cannot fix the roll).
+    assume(np.linalg.norm(to) >= 1e-2 and np.linalg.norm(to[[0, 2]]) >= 1e-2 * np.linalg.norm(to))
+    c = cam.look_at(cam.make_camera(8, 8, position=position), target)
+    assert_rotation(c.rotation)
+    np.testing.assert_allclose(f64(c.forward), to / np.linalg.norm(to), rtol=0, atol=ATOL)
+    # No roll: the right axis is horizontal, and image rows go down (+y).
+    assert abs(float(c.right[1])) <= ATOL
+    assert float(c.down[1]) > 0
+    np.testing.assert_array_equal(f64(c.position), f64(np.float32(position)))
+
+
+def test_look_at_the_box_centre_from_the_default_camera_changes_nothing():
+    """The lab camera already looks at the box centre, so its rotation stays the identity."""
+    c = cam.make_camera(8, 8)
+    np.testing.assert_allclose(f64(cam.look_at(c, (0.0, 0.0, 0.0)).rotation), f64(c.rotation), rtol=0, atol=ATOL)
+
+
+@settings(max_examples=50)
+@given(angles, angles, points)
+def test_yaw_then_inverse_yaw_returns_the_camera(start, turn, position):
+    c = cam.rotate_yaw(cam.make_camera(8, 8, position=position), start)
+    back = cam.rotate_yaw(cam.rotate_yaw(c, turn), -turn)
+    np.testing.assert_allclose(f64(back.rotation), f64(c.rotation), rtol=0, atol=4 * ATOL)
+    np.testing.assert_array_equal(f64(back.position), f64(c.position))
+    assert (back.width, back.height) == (c.width, c.height)
+    np.testing.assert_array_equal(f64(back.focal), f64(c.focal))
