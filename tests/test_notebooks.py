@@ -1,0 +1,62 @@
+"""Run every course notebook headless, tiny, and fail on any cell error.
+
+Each notebook in ``notebooks/`` is one test (new notebooks are picked up by
+the glob). ``JAXRT_NOTEBOOK_SIZE`` makes the renders 32x32, so a notebook
+takes a few seconds; most of it is starting the kernel and importing JAX and
+VTK. Notebooks are committed without outputs, which is checked too.
+"""
+
+import os
+import pathlib
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+CELL_TIMEOUT_S = 120
+
+
+def test_there_are_notebooks():
+    assert len(NOTEBOOKS) >= 6, f"expected the course notebooks in notebooks/, found {NOTEBOOKS}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs(path, monkeypatch):
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    monkeypatch.setenv("JAXRT_NOTEBOOK_SIZE", "32")
+    window = os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    monkeypatch.setenv("VTK_DEFAULT_OPENGL_WINDOW", window)
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    client = NotebookClient(
+        nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
+        resources={"metadata": {"path": str(path.parent)}},
+    )
+    client.execute()  # raises CellExecutionError naming the cell on the first error
+    # interactive() prints a callback's traceback into its Output widget instead of raising.
+    widgets = nb.metadata.get("widgets", {}).get("application/vnd.jupyter.widget-state+json", {})
+    state = widgets.get("state", {})
+    widget_outputs = [o for m in state.values() for o in m.get("state", {}).get("outputs", [])]
+    cell_outputs = [o for c in nb.cells for o in c.get("outputs", [])]
+    errors = [o for o in cell_outputs + widget_outputs if o.get("output_type") == "error"]
+    assert not errors, [f"{o['ename']}: {o['evalue']}" for o in errors]
+    assert widget_outputs, "no slider widget drew a frame"
+    # Every notebook shows at least one picture (the render, the preview).
+    images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+    assert images, "the notebook displayed no image"
+    # The first code cell reads the size from the environment: the run was tiny.
+    assert "JAXRT_NOTEBOOK_SIZE" in next(c.source for c in nb.cells if c.cell_type == "code")
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_is_committed_without_outputs(path):
+    nb = nbformat.read(path, as_version=4)
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type == "code":
+            assert not cell.outputs and cell.execution_count is None, (
+                f"{path.name} cell {i} has outputs; clear them"
+            )
+    assert "widgets" not in nb.metadata, (
+        f"{path.name} carries widget state; clear outputs before committing"
+    )
