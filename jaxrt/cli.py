@@ -86,6 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spp", type=_positive_int("--spp"), default=None, help="paths per pixel (stochastic)")
     r.add_argument("--model", choices=("report", "physical"), default=None,
                    help="the report's formulas, or Lambert and exact Fresnel")
+    r.add_argument("--devices", type=_positive_int("--devices"), default=None,
+                   help="split the frame over N devices (on the CPU: N host devices); same image for any N")
+    r.add_argument("--tile-size", type=_positive_int("--tile-size"), default=1 << 18,
+                   help="pixels per tile (progress and Ctrl-C work tile by tile)")
     r.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     r.add_argument("--no-cache", action="store_true", help="do not use the persistent compilation cache")
     return parser
@@ -100,6 +104,8 @@ def _render(args) -> int:
 
     check_size(args.width, args.height)
 
+    if args.devices:
+        _request_host_devices(args.devices)
     from ._cache import enable_compilation_cache
 
     if not args.no_cache:
@@ -112,14 +118,45 @@ def _render(args) -> int:
     names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model")
     changes = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     settings = settings.replace(**changes)
+    import jax
+
+    from .render import RenderInterrupted
+
+    devices = None
+    if args.devices:
+        devices = jax.devices()[: args.devices]
+        if len(devices) < args.devices:
+            raise _UsageError(f"--devices: {args.devices} requested but only {len(devices)} available")
     start = time.perf_counter()
-    image = render_tiles(
-        preset.scene, preset.camera, settings, progress=False if args.no_progress else None, seed=args.seed
-    )
+    try:
+        image = render_tiles(
+            preset.scene, preset.camera, settings, progress=False if args.no_progress else None,
+            seed=args.seed, devices=devices, tile_size=args.tile_size,
+        )
+    except RenderInterrupted as stop:
+        image = stop.image.copy()
+        image[~stop.done] = UNFINISHED
+        path = io.save_image(args.out, image)
+        print(f"jaxrt: interrupted: {int(stop.done.sum())} of {stop.done.size} pixels rendered, "
+              f"the rest are magenta -> {path}", file=sys.stderr)
+        return 130
     seconds = time.perf_counter() - start
     path = io.save_image(args.out, image)
     print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}", file=sys.stderr)
     return 0
+
+
+#: Colour of pixels an interrupted render did not reach.
+UNFINISHED = (1.0, 0.0, 1.0)
+
+
+def _request_host_devices(n: int) -> None:
+    """Ask for ``n`` CPU devices; must run before JAX starts its backend."""
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
 def main(argv=None) -> int:

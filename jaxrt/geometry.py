@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from ._types import Array, Scalar, Vec3
 from .vec import cross, dot
 
-INF = jnp.float32(jnp.inf)
+INF = float("inf")  # a Python float: importing jaxrt must not start the JAX backend
 
 #: A ray closer than this to parallel (``|cos| <`` value) misses a triangle:
 #: relative, so it means the same at every scene scale.

@@ -142,6 +142,18 @@ def _render_tile(scene, camera, settings, start, size, seed):
     return _chunked(lambda i: render_pixels(scene, camera, settings, ids[i], seed), size, settings.chunk_size)
 
 
+class RenderInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`render_tiles`: carries the finished part.
+
+    ``image (H, W, 3)`` holds every finished tile; ``done (H, W)`` is True
+    where the pixel was rendered.
+    """
+
+    def __init__(self, image, done):
+        super().__init__("render interrupted")
+        self.image, self.done = image, done
+
+
 def render_tiles(
     scene: Scene,
     camera: Camera,
@@ -150,26 +162,59 @@ def render_tiles(
     tile_size: int = 1 << 18,
     progress: bool | None = None,
     seed: int = 0,
+    devices=None,
 ) -> Image:
-    """``render_image`` tile by tile from Python, with a tqdm progress bar.
+    """``render_image`` tile by tile from Python: progress, devices, clean interruption.
 
-    Every tile has the same static size, so one kernel serves them all; the
-    last tile is padded. ``progress=None`` shows the bar for frames of more
-    than four tiles.
+    Every tile has the same static size, so one executable serves them all
+    (the last tile is padded). Tiles are dealt round-robin to ``devices``
+    (default: the first device), the report's work queue: each device takes
+    every D-th tile, so costly regions (mirrors, glass) spread over all of
+    them, and because every tile runs the same executable the image is
+    bit-identical whatever the device count. ``progress=None`` shows a tqdm
+    bar for frames of more than four tiles. Ctrl-C raises
+    :class:`RenderInterrupted` with the finished tiles.
     """
+    from collections import deque
+
     import numpy as np
     from tqdm.auto import tqdm
 
+    devices = list(devices) if devices else jax.devices()[:1]
     n = camera.width * camera.height
     tile_size = min(tile_size, n)
     n_tiles = math.ceil(n / tile_size)
     show = n_tiles > 4 if progress is None else progress
-    out = np.empty((n_tiles * tile_size, 3), np.float32)
+    out = np.zeros((n_tiles * tile_size, 3), np.float32)
+    done = np.zeros((n_tiles * tile_size,), bool)
+    placed = {d: jax.device_put((scene, camera), d) for d in devices}
+    pending: deque = deque()
     bar = tqdm(total=n, unit="px", unit_scale=True, disable=not show, desc="render")
-    for k in range(n_tiles):
-        out[k * tile_size : (k + 1) * tile_size] = np.asarray(
-            _render_tile(scene, camera, settings, jnp.int32(k * tile_size), tile_size, seed)
-        )
+
+    def collect():
+        k, result = pending.popleft()
+        out[k * tile_size : (k + 1) * tile_size] = np.asarray(result)
+        done[k * tile_size : (k + 1) * tile_size] = True
         bar.update(min(tile_size, n - k * tile_size))
+
+    try:
+        for k in range(n_tiles):
+            device = devices[k % len(devices)]
+            sc, cam = placed[device]
+            start = jax.device_put(jnp.int32(k * tile_size), device)
+            pending.append((k, _render_tile(sc, cam, settings, start, tile_size, seed)))
+            while len(pending) > 2 * len(devices):  # bounded work in flight
+                collect()
+        while pending:
+            collect()
+    except KeyboardInterrupt:
+        try:  # keep the tiles already in flight (at most 2 per device); a second Ctrl-C skips them
+            while pending:
+                collect()
+        except KeyboardInterrupt:
+            pass
+        bar.close()
+        shape = (camera.height, camera.width)
+        raise RenderInterrupted(out[:n].reshape(*shape, 3), done[:n].reshape(shape)) from None
     bar.close()
     return out[:n].reshape(camera.height, camera.width, 3)

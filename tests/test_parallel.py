@@ -1,0 +1,104 @@
+"""Devices, tiles, batches and interruption (report §12)."""
+
+import importlib
+
+import jax
+import numpy as np
+import pytest
+
+import jaxrt
+from jaxrt import parallel, render
+from jaxrt.render import RenderInterrupted
+
+
+@pytest.fixture(scope="module")
+def fig29():
+    return jaxrt.get_preset("fig29", 33, 31)  # odd sizes: padding on every path
+
+
+def test_two_devices_are_available():
+    assert jax.device_count() == 2  # tests/conftest.py sets up two CPU devices
+
+
+@pytest.mark.parametrize("branching", ["tree", "stochastic"])
+def test_tiles_on_one_and_two_devices_are_bit_identical(fig29, branching):
+    p = fig29
+    s = p.settings.replace(branching=branching, spp=2)
+    one = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=128, progress=False, seed=5)
+    two = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=128, progress=False, seed=5, devices=jax.devices())
+    np.testing.assert_array_equal(one, two)
+    np.testing.assert_allclose(one, np.asarray(render(p.scene, p.camera, s, 5)), atol=1e-5)
+
+
+@pytest.mark.parametrize("order", parallel.ORDERS)
+@pytest.mark.parametrize("n_devices", [1, 2])
+def test_shard_map_render_matches_the_single_device_frame(fig29, order, n_devices):
+    p = fig29
+    frame = np.asarray(render(p.scene, p.camera, p.settings))
+    sharded = np.asarray(parallel.render_sharded(p.scene, p.camera, p.settings, mesh=parallel.make_mesh(n_devices), order=order))
+    # The partitioned program may contract multiply-adds differently from
+    # the single-device one; differences stay at float32 rounding of
+    # colours of size ~1 accumulated over up to 20 bounces.
+    np.testing.assert_allclose(sharded, frame, atol=1e-5)
+
+
+def test_pixel_order_deals_every_pixel_once():
+    ids = parallel.pixel_order(10, 3, "interleaved")
+    assert len(ids) == 12 and set(ids) == set(range(10))
+    np.testing.assert_array_equal(ids.reshape(3, 4)[0], [0, 3, 6, 9])  # device 0: every third pixel
+    np.testing.assert_array_equal(parallel.pixel_order(10, 3, "contiguous")[:4], [0, 1, 2, 3])
+    with pytest.raises(jaxrt.SceneError, match="order"):
+        parallel.pixel_order(10, 2, "random")
+
+
+def test_too_many_devices_says_how_to_get_them():
+    with pytest.raises(jaxrt.SceneError, match="xla_force_host_platform_device_count=3"):
+        parallel.make_mesh(3)
+
+
+def test_batch_over_cameras_equals_one_frame_each():
+    p = jaxrt.get_preset("fig14", 16, 16)
+    cameras = [jaxrt.move(p.camera, forward=f) for f in (0.0, 0.7)] + [jaxrt.rotate_yaw(p.camera, 0.3)]
+    batch = np.asarray(parallel.render_batch(p.scene, parallel.stack_cameras(cameras), p.settings))
+    assert batch.shape == (3, 16, 16, 3)
+    for frame, cam in zip(batch, cameras):
+        np.testing.assert_allclose(frame, np.asarray(render(p.scene, cam, p.settings)), atol=1e-6)
+    with pytest.raises(jaxrt.SceneError, match="one image size"):
+        parallel.stack_cameras([p.camera, jaxrt.make_camera(8, 8)])
+
+
+def test_batch_over_light_positions_with_vmap():
+    p = jaxrt.get_preset("fig14", 12, 12)
+    moved = jaxrt.move_light(p.scene, p.camera, right=0.3, down=0.3, forward=0.7)
+    positions = jax.numpy.stack([p.scene.light.position, moved.light.position])
+
+    def frame(position):
+        light = p.scene.light.__class__(position=position, power=p.scene.light.power)
+        return jaxrt.render_image(p.scene.replace(light=light), p.camera, p.settings)
+
+    batch = np.asarray(jax.jit(jax.vmap(frame))(positions))
+    np.testing.assert_allclose(batch[1], np.asarray(render(moved, p.camera, p.settings)), atol=1e-5)
+
+
+def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
+    render_module = importlib.import_module("jaxrt.render")  # jaxrt.render is the function
+    p = jaxrt.get_preset("fig14", 20, 20)
+    real = render_module._render_tile
+    calls = []
+
+    def flaky(*args):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(render_module, "_render_tile", flaky)
+    with pytest.raises(RenderInterrupted) as info:
+        render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=100, progress=False)
+    done = info.value.done
+    # Tiles 0 and 1 were in flight when Ctrl-C came with the third: they are
+    # kept (rows 0-9), nothing else is marked done.
+    assert done.sum() == 200
+    assert done[:10].all() and not done[10:].any()
+    full = np.asarray(render(p.scene, p.camera, p.settings))
+    np.testing.assert_array_equal(info.value.image[done], full[done])
