@@ -97,9 +97,14 @@ class Settings:
 
 def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array, seed=0) -> Array:
     """Colour ``(N, 3)`` of flat pixel indices ``pixel (N,)`` (row-major, row 0 at the top)."""
-    px = (pixel % camera.width).astype(jnp.float32) + 0.5
-    py = (pixel // camera.width).astype(jnp.float32) + 0.5
-    o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
+    if settings.kernel == "fast":
+        from . import accel  # the same rays, generated in one elementwise pass
+
+        o, d = accel.primary_rays(camera, *accel.pixel_centres(pixel, camera.width))
+    else:
+        px = (pixel % camera.width).astype(jnp.float32) + 0.5
+        py = (pixel // camera.width).astype(jnp.float32) + 0.5
+        o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
     intersector = make_intersector(settings.kernel, settings.method)
     if whitted.needs_bounces(scene):  # static: diffuse scenes compile no bounce loop
         return whitted.radiance(scene, o, d, settings, intersector, pixel, seed)

@@ -12,13 +12,33 @@ import jax
 import jax.numpy as jnp
 
 from ._types import Array, Vec3
-from .vec import dot, face_forward, max_abs, normalize
 
 #: Relative offset of secondary-ray origins along the normal. A hit point
 #: computed as ``o + t d`` in float32 is off by a few ulps of
 #: ``max(|p|, t)`` (~1e-7 relative); 2**-13 leaves a margin of ~1000 at every
 #: scene scale while staying far below a pixel's footprint.
 SPAWN_EPS = 2.0**-13
+
+
+# Three-component helpers written out by hand. ``vec.dot`` and ``vec.max_abs``
+# reduce over the last axis, and XLA:CPU makes every reduce the root of its own
+# fusion: one more full pass over the rays per use. These run once per ray per
+# frame (and per bounce), where written-out sums fuse into their neighbours and
+# saved about 1 ms of a 500 x 500 frame. Same formulas, same rounding up to FMA
+# contraction.
+
+
+def _dot(a: Vec3, b: Vec3) -> Array:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _max_abs(a: Vec3) -> Array:
+    return jnp.maximum(jnp.maximum(jnp.abs(a[..., 0]), jnp.abs(a[..., 1])), jnp.abs(a[..., 2]))
+
+
+def _face_forward(n: Vec3, d: Vec3) -> Vec3:
+    """``vec.face_forward``: flip ``n`` to face against ``d``."""
+    return jnp.where((_dot(n, d) > 0)[..., None], -n, n)
 
 
 class Surface(NamedTuple):
@@ -39,36 +59,43 @@ class Surface(NamedTuple):
 
 
 def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
-    """Build the surface record of the closest hit ``hit`` of rays ``o + t d``."""
+    """Build the surface record of the closest hit ``hit`` of rays ``o + t d``.
+
+    Everything a hit needs to know about its primitive (normal or centre,
+    material) sits in one small per-primitive table, fetched with one gather:
+    each gathered array costs a pass over the rays, and this is done once per
+    frame (and per bounce) for every pixel.
+    """
     t = hit.t
     found = jnp.isfinite(t)
     t_safe = jnp.where(found, t, 0.0)
     point = o + t_safe[:, None] * d
     n_tri = scene.triangles.count
     prim = jnp.maximum(hit.prim, 0)
-    parts_n, parts_m = [], []
+    # Rows: triangles (nx, ny, nz, material, 0), spheres (cx, cy, cz, material, 1/r).
+    rows = []
     if n_tri:
-        parts_n.append(scene.triangles.normal)
-        parts_m.append(scene.triangles.material)
+        tri = scene.triangles
+        rows.append(jnp.concatenate([tri.normal, tri.material[:, None].astype(jnp.float32),
+                                     jnp.zeros((n_tri, 1), jnp.float32)], axis=-1))
     if scene.has_spheres:
-        parts_m.append(scene.spheres.material)
-    materials = jnp.concatenate(parts_m)
+        sph = scene.spheres
+        rows.append(jnp.concatenate([sph.center, sph.material[:, None].astype(jnp.float32),
+                                     1.0 / sph.radius[:, None]], axis=-1))
+    row = jnp.take(jnp.concatenate(rows), prim, axis=0, mode="clip")
+    material = row[:, 3].astype(jnp.int32)  # exact: ids are far below 2**24
     if scene.has_spheres:
-        s = jnp.clip(prim - n_tri, 0, scene.spheres.count - 1)
-        sphere_n = (point - scene.spheres.center[s]) / scene.spheres.radius[s][:, None]  # eq. 6
-        if n_tri:
-            tri_n = scene.triangles.normal[jnp.minimum(prim, n_tri - 1)]
-            normal = jnp.where((prim < n_tri)[:, None], tri_n, sphere_n)
-        else:
-            normal = sphere_n
+        sphere_n = (point - row[:, :3]) * row[:, 4:5]  # eq. 6: (p - c) / r
+        normal = jnp.where((prim < n_tri)[:, None], row[:, :3], sphere_n) if n_tri else sphere_n
+        n2 = _dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
+        normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)[:, None]
     else:
-        normal = scene.triangles.normal[prim]
-    normal = normalize(normal)
+        normal = row[:, :3]  # Triangles.normal is already unit
     return Surface(
         point=point,
-        normal=face_forward(normal, d),
+        normal=_face_forward(normal, d),
         geometric_normal=normal,
-        material=jnp.where(found, materials[prim], 0),
+        material=jnp.where(found, material, 0),
         hit=found,
         t=t_safe,
     )
@@ -82,7 +109,7 @@ def spawn(point: Vec3, normal: Vec3, t: Array, toward: int = 1) -> Vec3:
     ``max(|point|_inf, t)``, the size of the float32 error in the hit point, so
     it holds for scenes from 1e-4 to 1e4 units.
     """
-    scale = jnp.maximum(max_abs(point), t) * SPAWN_EPS
+    scale = jnp.maximum(_max_abs(point), t) * SPAWN_EPS
     return point + (toward * scale)[:, None] * normal
 
 
@@ -99,15 +126,21 @@ def direct_light(scene, srf: Surface, intersector=None) -> Array:
 
 def _direct_light(scene, srf, intersector):
     to_light = scene.light.position - srf.point
-    r2 = dot(to_light, to_light)
-    r_hat = to_light * (1.0 / jnp.sqrt(r2))[:, None]
-    cos = jnp.maximum(dot(r_hat, srf.normal), 0.0)
+    r2 = _dot(to_light, to_light)
+    r_hat = to_light * jax.lax.rsqrt(r2)[:, None]
+    cos = jnp.maximum(_dot(r_hat, srf.normal), 0.0)
     D = scene.light.power * (cos / (4 * jnp.pi * r2))[:, None]
     if intersector is None:
         return D
     with jax.named_scope("shadow_rays"):
         origin = spawn(srf.point, srf.normal, srf.t)
         to_light = scene.light.position - origin
-        dist = jnp.sqrt(dot(to_light, to_light))
-        blocked = intersector.occluded(scene, origin, to_light / dist[:, None], dist)
+        dist = jnp.sqrt(_dot(to_light, to_light))
+        # The shadow ray is the segment between the offset origin and the light;
+        # it is traced from the light's end, so that all shadow rays share one
+        # origin (the light), which a kernel can fold into per-triangle
+        # constants as it does for camera rays (docs/performance.md).
+        # Anything strictly between the two ends blocks the light either way.
+        from_light = to_light * (-1.0 / dist)[:, None]
+        blocked = intersector.occluded(scene, scene.light.position, from_light, dist)
         return jnp.where(blocked[:, None], 0.0, D)
