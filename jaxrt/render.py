@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from ._types import Array, Image
 from .camera import Camera, primary_rays
 from .integrators import report, whitted
+from .lights import RandomContext
 from .scene import Scene, SceneError
 from .trace import make_intersector
 
@@ -108,7 +109,7 @@ def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array
     intersector = make_intersector(settings.kernel, settings.method)
     if whitted.needs_bounces(scene):  # static: diffuse scenes compile no bounce loop
         return whitted.radiance(scene, o, d, settings, intersector, pixel, seed)
-    return report.radiance(scene, o, d, settings, intersector)
+    return report.radiance(scene, o, d, settings, intersector, RandomContext(seed, pixel, 0, 0))
 
 
 def _chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:

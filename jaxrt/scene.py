@@ -137,6 +137,8 @@ class Scene:
       triangles, spheres, materials, light: the tables above.
       ambient: ``(3,)`` the report's indirect illumination constant ``N`` (eq. 5).
       void: ``(3,)`` colour of a ray that leaves the scene.
+      area_light: ``None``, or a :class:`jaxrt.lights.AreaLight` that replaces
+        the point light for direct light (§11); whether there is one is static.
     """
 
     triangles: Triangles
@@ -145,6 +147,7 @@ class Scene:
     light: PointLight
     ambient: Array
     void: Array
+    area_light: "object | None" = None
 
     @property
     def has_spheres(self) -> bool:

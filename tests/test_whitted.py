@@ -67,7 +67,10 @@ def _glass_hits(name):
     o = jnp.broadcast_to(o, d.shape)
     n = d.shape[0]
     rng = np.random.default_rng(1)
-    paths = whitted.Paths(o, d, jnp.asarray(rng.uniform(0, 1, n), jnp.float32), jnp.zeros(n, bool), jnp.ones(n, bool))
+    paths = whitted.Paths(
+        o, d, jnp.asarray(rng.uniform(0, 1, n), jnp.float32), jnp.zeros(n, bool), jnp.ones(n, bool),
+        jnp.zeros(n, jnp.uint32),
+    )
     contribution, children = whitted._shade(scene, paths, s, PlainIntersector())
     srf = surface(scene, o, d, PlainIntersector().closest(scene, o, d))
     kind = np.asarray(scene.materials.is_kind("glass_fresnel")[srf.material] & srf.hit)

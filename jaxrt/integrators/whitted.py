@@ -41,6 +41,7 @@ import jax.numpy as jnp
 from .. import optics, sampling
 from .._types import Array
 from ..shading import spawn, surface
+from ..lights import RandomContext
 from .report import local_colour
 
 #: Kinds that make a ray continue; a scene with none of them compiles no loop.
@@ -61,6 +62,7 @@ class Paths(NamedTuple):
     weight: Array  # (M,) in [0, 1]: the share of the pixel this ray carries
     inside: Array  # (M,) bool: the ray travels inside a glass medium
     alive: Array  # (M,) bool
+    stream: Array  # (M,) uint32: random stream of the ray's pixel sample (light jitter)
 
 
 class Children(NamedTuple):
@@ -79,7 +81,7 @@ class Stats(NamedTuple):
     segments: Array  # (N,) int32
 
 
-def _shade(scene, p: Paths, settings, intersector):
+def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
     """One bounce for rays ``p`` (all treated as live): ``(contribution (M, 3), Children)``."""
     mats = scene.materials
     srf = surface(scene, p.origin, p.direction, intersector.closest(scene, p.origin, p.direction))
@@ -92,7 +94,8 @@ def _shade(scene, p: Paths, settings, intersector):
     if mats.has("semi_specular"):
         local_weight = jnp.where(kind("semi_specular"), mats.reflectance[m], local_weight)
     if mats.has("diffuse", "semi_specular"):
-        colour = local_weight[:, None] * local_colour(scene, srf, settings, intersector)
+        rng = RandomContext(seed, p.stream, 0, depth)
+        colour = local_weight[:, None] * local_colour(scene, srf, settings, intersector, rng)
     else:
         colour = jnp.zeros_like(srf.point)
     if mats.has("emitter"):
@@ -142,7 +145,7 @@ def _shade(scene, p: Paths, settings, intersector):
     )
 
 
-def _shade_compacted(scene, p: Paths, settings, intersector):
+def _shade_compacted(scene, p: Paths, settings, intersector, seed=0, depth=0):
     """``_shade`` on the live slots only, in batches of static size; exact for any count."""
     M = p.alive.shape[0]
     B = min(M, max(settings.compact, 1))
@@ -159,7 +162,7 @@ def _shade_compacted(scene, p: Paths, settings, intersector):
         take = jnp.minimum(idx, M - 1)
         sub = jax.tree.map(lambda a: a[take], p)
         sub = sub._replace(alive=sub.alive & (idx < M))
-        c, ch = _shade(scene, sub, settings, intersector)
+        c, ch = _shade(scene, sub, settings, intersector, seed, depth)
         contribution = contribution.at[idx].set(c, mode="drop")
         children = jax.tree.map(lambda full, part: full.at[idx].set(part, mode="drop"), children, ch)
         return contribution, children
@@ -168,7 +171,7 @@ def _shade_compacted(scene, p: Paths, settings, intersector):
     return jax.lax.fori_loop(0, n_batches, batch, (contribution, children))
 
 
-def _select(children: Children, min_weight, n_rows: int, slots: int, u=None) -> Paths:
+def _select(children: Children, stream, min_weight, n_rows: int, slots: int, u=None) -> Paths:
     """The next slots from ``(M, 2)`` children.
 
     Tree mode (``u is None``): per row (pixel), the ``slots`` heaviest of its
@@ -183,7 +186,7 @@ def _select(children: Children, min_weight, n_rows: int, slots: int, u=None) -> 
         take = lambda a: jnp.take_along_axis(a, pick.reshape((-1, 1) + (1,) * (a.ndim - 2)), 1)[:, 0]  # noqa: E731
         return Paths(
             take(children.origin), take(children.direction), total, take(children.inside),
-            total >= jnp.maximum(min_weight, 1e-30),
+            total >= jnp.maximum(min_weight, 1e-30), stream,
         )
     per_row = jax.tree.map(lambda a: a.reshape((n_rows, -1) + a.shape[2:]), children)
     candidates = per_row.weight.shape[1]
@@ -196,7 +199,8 @@ def _select(children: Children, min_weight, n_rows: int, slots: int, u=None) -> 
         per_row = jax.tree.map(pick, per_row)
     flat = jax.tree.map(lambda a: a.reshape((n_rows * slots,) + a.shape[2:]), per_row)
     return Paths(
-        flat.origin, flat.direction, flat.weight, flat.inside, flat.weight >= jnp.maximum(min_weight, 1e-30)
+        flat.origin, flat.direction, flat.weight, flat.inside, flat.weight >= jnp.maximum(min_weight, 1e-30),
+        jnp.repeat(stream, slots),
     )
 
 
@@ -219,22 +223,23 @@ def radiance(scene, o: Array, d: Array, settings, intersector, pixel: Array, see
     o = jnp.broadcast_to(o, d.shape)
     pix = jnp.repeat(pixel, S)  # (N*S,) pixel of each sample
     sample = jnp.tile(jnp.arange(S), N)
+    stream = sampling.hash_ints(pix, sample)  # (N*S,) one stream per pixel sample
     start = Paths(
         jnp.repeat(o, S, 0), jnp.repeat(d, S, 0), jnp.ones((N * S,)), jnp.zeros((N * S,), bool),
-        jnp.ones((N * S,), bool),
+        jnp.ones((N * S,), bool), stream,
     )
     n_paths = N * S  # tree mode: pixels; stochastic: pixel samples
     draw = lambda depth: sampling.uniform(seed, pix, sample, depth, sampling.STREAM_BRANCH)  # noqa: E731
 
     def children_to_paths(ch, depth):
         if not splits:
-            return _select(_single_child(ch), settings.min_weight, n_paths, 1)
+            return _select(_single_child(ch), stream, settings.min_weight, n_paths, 1)
         if stochastic:
-            return _select(ch, settings.min_weight, n_paths, 1, draw(depth))
-        return _select(ch, settings.min_weight, n_paths, K)
+            return _select(ch, stream, settings.min_weight, n_paths, 1, draw(depth))
+        return _select(ch, stream, settings.min_weight, n_paths, K)
 
     # Depth 0: every camera ray is live, so no compaction.
-    contribution, ch = _shade(scene, start, settings, intersector)
+    contribution, ch = _shade(scene, start, settings, intersector, seed, 0)
     accum = contribution.reshape(n_paths, 1, 3).sum(1)
     paths = children_to_paths(ch, 0) if settings.max_bounces > 0 else None
     segments = jnp.ones((n_paths,), jnp.int32)
@@ -251,7 +256,7 @@ def radiance(scene, o: Array, d: Array, settings, intersector, pixel: Array, see
             live = paths.alive.reshape(n_paths, k)
             segments = segments + live.sum(1).astype(jnp.int32)
             depth_reached = jnp.where(live.any(1), depth, depth_reached)
-            contribution, ch = shade(scene, paths, settings, intersector)
+            contribution, ch = shade(scene, paths, settings, intersector, seed, depth)
             accum = accum + contribution.reshape(n_paths, k, 3).sum(1)
             paths = children_to_paths(ch, depth)
             return depth + 1, paths, accum, segments, depth_reached

@@ -15,7 +15,14 @@ import numpy as np
 from .. import camera as cam
 from ..render import Settings
 from ..scene import Scene, SceneError, make_material, make_scene
-from .cornell import AMBIENT, COLOURS, LIGHT_POSITION, LIGHT_POWER, SURFACES, cornell_triangles
+import jax.numpy as jnp
+
+from ..lights import AreaLight, with_grid
+from ..scene import PointLight
+from .cornell import (
+    AMBIENT, COLOURS, LIGHT_DROP, LIGHT_POSITION, LIGHT_POWER, SURFACES, ceiling_with_opening,
+    cornell_triangles, opening_bounds,
+)
 
 
 @dataclass(frozen=True)
@@ -49,12 +56,15 @@ def cornell_scene(
     materials: dict | None = None,
     colours: dict | None = None,
     void=(0.0, 0.0, 0.0),
+    area_light: tuple[int, int, bool] | None = None,
 ) -> Scene:
     """The course Cornell box (30 triangles), optionally all-white and with the fig. 15 spheres.
 
     ``materials`` maps a surface name (``"tall block"``, ``"floor sphere"``, ...)
     to a :func:`make_material` row that replaces its diffuse default;
-    ``colours`` maps colour names to new linear RGB values.
+    ``colours`` maps colour names to new linear RGB values. ``area_light =
+    (nx, ny, jittered)`` opens the ceiling (§11) and lights the box through
+    the opening with an ``nx x ny`` grid of the lab's total power.
     """
     palette = dict(COLOURS, **(colours or {}))
     overrides = materials or {}
@@ -71,6 +81,13 @@ def cornell_scene(
 
     materials = [material(name, c) for name, c in SURFACES]
     tri_mat = [surface_index[n] for n in names]
+    if area_light is not None:
+        keep = [i for i, n in enumerate(names) if n != "ceiling"]
+        ceiling, emitter = ceiling_with_opening()
+        materials.append(make_material("emitter", (1.0, 1.0, 1.0)))
+        tris = np.concatenate([tris[keep], ceiling, emitter])
+        tri_mat = [tri_mat[i] for i in keep] + [surface_index["ceiling"]] * len(ceiling)
+        tri_mat += [len(materials) - 1] * len(emitter)
     centers = radii = sph_mat = None
     if spheres:
         for s in SPHERES:
@@ -78,7 +95,7 @@ def cornell_scene(
         centers = [s["center"] for s in SPHERES]
         radii = [s["radius"] for s in SPHERES]
         sph_mat = list(range(len(SURFACES), len(SURFACES) + len(SPHERES)))
-    return make_scene(
+    scene = make_scene(
         triangles=tris,
         triangle_material=tri_mat,
         spheres_center=centers,
@@ -90,6 +107,17 @@ def cornell_scene(
         ambient=ambient,
         void=void,
     )
+    if area_light is None:
+        return scene
+    nx, ny, jittered = area_light
+    x0, x1, z0, z1 = opening_bounds()
+    f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    light = AreaLight(
+        corner=f32([x0, -1.0 + LIGHT_DROP, z0]), edge_u=f32([x1 - x0, 0.0, 0.0]),
+        edge_v=f32([0.0, 0.0, z1 - z0]), power=f32(light_power), nx=1, ny=1,
+    )
+    light = with_grid(light, nx, ny, jittered)
+    return scene.replace(area_light=light, light=PointLight(light.centre, light.power))
 
 
 # Camera steps for figs. 3-6 and light steps for figs. 8-9, 11-12 (world units,

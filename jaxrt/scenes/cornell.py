@@ -79,3 +79,44 @@ def cornell_triangles() -> tuple[np.ndarray, list[str]]:
 LIGHT_POSITION = (0.0, -0.5, -0.7)
 LIGHT_POWER = (14.0, 14.0, 14.0)
 AMBIENT = (0.5, 0.5, 0.5)
+
+
+#: The light opening of §11: a square hole in the ceiling, centred above the
+#: lab's point light (x = 0, z = -0.7), of side 1/6 of the box side (2 units),
+#: the size of the report's light grid.
+OPENING_CENTRE = (0.0, -0.7)
+OPENING_SIDE = 2.0 / 6.0
+#: The light grid sits this far below the ceiling plane, so that shadow rays
+#: ending on a light do not touch the emitter that closes the opening.
+LIGHT_DROP = 1e-3
+
+
+def _rectangle(x0, x1, z0, z1, y=-1.0, normal_y=1.0) -> list:
+    """Two triangles covering ``[x0, x1] x [z0, z1]`` at height ``y``, wound so that
+    ``normalize(cross(v2 - v0, v1 - v0))`` points along ``normal_y`` in y."""
+    p = lambda x, z: np.array([x, y, z])  # noqa: E731
+    tris = [[p(x0, z0), p(x1, z0), p(x1, z1)], [p(x0, z0), p(x1, z1), p(x0, z1)]]
+    out = []
+    for v0, v1, v2 in tris:
+        n = np.cross(v2 - v0, v1 - v0)
+        out.append([v0, v1, v2] if n[1] * normal_y > 0 else [v0, v2, v1])
+    return out
+
+
+def opening_bounds(centre=OPENING_CENTRE, side=OPENING_SIDE) -> tuple[float, float, float, float]:
+    """``(x0, x1, z0, z1)`` of the light opening."""
+    (cx, cz), h = centre, side / 2
+    return cx - h, cx + h, cz - h, cz + h
+
+
+def ceiling_with_opening(bounds=None) -> tuple[np.ndarray, np.ndarray]:
+    """The ceiling with a rectangular hole (8 triangles) and the emitter closing it (2).
+
+    Normals point down into the room (+y), like the lab's ceiling triangles.
+    """
+    x0, x1, z0, z1 = bounds or opening_bounds()
+    ceiling = (
+        _rectangle(-1, 1, -1, z0) + _rectangle(-1, 1, z1, 1)
+        + _rectangle(-1, x0, z0, z1) + _rectangle(x1, 1, z0, z1)
+    )
+    return np.asarray(ceiling), np.asarray(_rectangle(x0, x1, z0, z1))
