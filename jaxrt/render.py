@@ -99,17 +99,33 @@ class Settings:
 def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array, seed=0) -> Array:
     """Colour ``(N, 3)`` of flat pixel indices ``pixel (N,)`` (row-major, row 0 at the top)."""
     if settings.kernel == "fast":
-        from . import accel  # the same rays, generated in one elementwise pass
+        from . import accel
 
-        o, d = accel.primary_rays(camera, *accel.pixel_centres(pixel, camera.width))
+        px, py = accel.pixel_centres(pixel, camera.width)
     else:
         px = (pixel % camera.width).astype(jnp.float32) + 0.5
         py = (pixel // camera.width).astype(jnp.float32) + 0.5
+    return render_points(scene, camera, settings, px, py, pixel, seed)
+
+
+def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixel, seed=0, sample=0) -> Array:
+    """Colour ``(N, 3)`` of camera rays through image positions ``px, py (N,)``.
+
+    Positions are continuous pixel coordinates (``x + 0.5`` is the centre of
+    column ``x``), so anti-aliasing can trace any point inside a pixel.
+    ``pixel (N,)`` and ``sample`` (an integer, scalar or ``(N,)``) key the
+    random numbers: each sample of a pixel gets its own streams.
+    """
+    if settings.kernel == "fast":
+        from . import accel  # the same rays, generated in one elementwise pass
+
+        o, d = accel.primary_rays(camera, px, py)
+    else:
         o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
     intersector = make_intersector(settings.kernel, settings.method)
     if whitted.needs_bounces(scene):  # static: diffuse scenes compile no bounce loop
-        return whitted.radiance(scene, o, d, settings, intersector, pixel, seed)
-    return report.radiance(scene, o, d, settings, intersector, RandomContext(seed, pixel, 0, 0))
+        return whitted.radiance(scene, o, d, settings, intersector, pixel, seed, sample_base=sample)
+    return report.radiance(scene, o, d, settings, intersector, RandomContext(seed, pixel, sample, 0))
 
 
 def _chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:

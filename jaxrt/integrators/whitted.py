@@ -212,8 +212,14 @@ def _single_child(children: Children) -> Children:
     return one._replace(weight=children.weight.sum(1, keepdims=True))
 
 
-def radiance(scene, o: Array, d: Array, settings, intersector, pixel: Array, seed, return_stats=False):
-    """Colour ``(N, 3)`` of camera rays ``o (3,) | (N, 3)``, ``d (N, 3)`` through pixels ``pixel (N,)``."""
+def radiance(
+    scene, o: Array, d: Array, settings, intersector, pixel: Array, seed, return_stats=False, sample_base=0
+):
+    """Colour ``(N, 3)`` of camera rays ``o (3,) | (N, 3)``, ``d (N, 3)`` through pixels ``pixel (N,)``.
+
+    Random streams are keyed by pixel and sample; samples of this call are
+    numbered from ``sample_base * spp`` (anti-aliasing passes its sample index).
+    """
     N = d.shape[0]
     splits = scene.materials.has("glass_fresnel")
     stochastic = settings.branching == "stochastic" and splits
@@ -222,7 +228,7 @@ def radiance(scene, o: Array, d: Array, settings, intersector, pixel: Array, see
 
     o = jnp.broadcast_to(o, d.shape)
     pix = jnp.repeat(pixel, S)  # (N*S,) pixel of each sample
-    sample = jnp.tile(jnp.arange(S), N)
+    sample = jnp.tile(jnp.arange(S), N) + jnp.repeat(jnp.broadcast_to(jnp.asarray(sample_base) * S, (N,)), S)
     stream = sampling.hash_ints(pix, sample)  # (N*S,) one stream per pixel sample
     start = Paths(
         jnp.repeat(o, S, 0), jnp.repeat(d, S, 0), jnp.ones((N * S,)), jnp.zeros((N * S,), bool),
