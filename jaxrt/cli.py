@@ -69,8 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenes", help="list the preset scenes")
     r = sub.add_parser("render", help="render a preset scene to an image file")
     r.add_argument("--scene", default="cornell", help="preset name (see 'jaxrt scenes'); default cornell")
-    r.add_argument("--width", type=_positive_int("--width"), default=500, help="pixels (default 500)")
-    r.add_argument("--height", type=_positive_int("--height"), default=500, help="pixels (default 500)")
+    r.add_argument("--width", type=_positive_int("--width"), default=None,
+                   help="pixels (default: the scene's own, 500 for most)")
+    r.add_argument("--height", type=_positive_int("--height"), default=None,
+                   help="pixels (default: the scene's own, 500 for most)")
     r.add_argument("--out", required=True, help="output file: .png (sRGB 8-bit), .exr or .npy (linear float32)")
     r.add_argument("--method", choices=("inverse", "moller-trumbore"), default=None,
                    help="triangle test: report §1 matrix inverse or §6 Möller-Trumbore (default)")
@@ -86,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spp", type=_positive_int("--spp"), default=None, help="paths per pixel (stochastic)")
     r.add_argument("--model", choices=("report", "physical"), default=None,
                    help="the report's formulas, or Lambert and exact Fresnel")
+    r.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
+                   help="light grid on the scene's area light (scenes with a ceiling opening)")
     r.add_argument("--devices", type=_positive_int("--devices"), default=None,
                    help="split the frame over N devices (on the CPU: N host devices); same image for any N")
     r.add_argument("--tile-size", type=_positive_int("--tile-size"), default=1 << 18,
@@ -101,7 +105,11 @@ def _render(args) -> int:
     io.image_format(args.out)  # fail before any work
     io._check_writable(__import__("pathlib").Path(args.out))
     from .camera import check_size
+    from .scenes import default_size
 
+    w0, h0 = default_size(args.scene)
+    args.width = w0 if args.width is None else args.width
+    args.height = h0 if args.height is None else args.height
     check_size(args.width, args.height)
 
     if args.devices:
@@ -114,6 +122,8 @@ def _render(args) -> int:
     from .scenes import get_preset
 
     preset = get_preset(args.scene, args.width, args.height)
+    if args.lights:
+        preset = _with_lights(preset, args.lights)
     settings = preset.settings
     names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model")
     changes = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
@@ -144,6 +154,21 @@ def _render(args) -> int:
     path = io.save_image(args.out, image)
     print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}", file=sys.stderr)
     return 0
+
+
+def _with_lights(preset, spec: str):
+    import dataclasses
+
+    from .lights import parse_grid, with_grid
+
+    nx, ny, jittered = parse_grid(spec)
+    if preset.scene.area_light is None:
+        raise _UsageError(
+            f"--lights: scene {preset.name!r} has a point light, not an area light; "
+            "use a scene with a ceiling opening (fig31-fig39)"
+        )
+    light = with_grid(preset.scene.area_light, nx, ny, jittered)
+    return dataclasses.replace(preset, scene=preset.scene.replace(area_light=light))
 
 
 #: Colour of pixels an interrupted render did not reach.

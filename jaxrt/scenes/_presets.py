@@ -21,7 +21,7 @@ from ..lights import AreaLight, with_grid
 from ..scene import PointLight
 from .cornell import (
     AMBIENT, COLOURS, LIGHT_DROP, LIGHT_POSITION, LIGHT_POWER, SURFACES, ceiling_with_opening,
-    cornell_triangles, opening_bounds,
+    cornell_triangles, light_fixture, opening_bounds, room_extension,
 )
 
 
@@ -57,51 +57,73 @@ def cornell_scene(
     colours: dict | None = None,
     void=(0.0, 0.0, 0.0),
     area_light: tuple[int, int, bool] | None = None,
+    closed: bool = False,
 ) -> Scene:
     """The course Cornell box (30 triangles), optionally all-white and with the fig. 15 spheres.
 
-    ``materials`` maps a surface name (``"tall block"``, ``"floor sphere"``, ...)
-    to a :func:`make_material` row that replaces its diffuse default;
-    ``colours`` maps colour names to new linear RGB values. ``area_light =
-    (nx, ny, jittered)`` opens the ceiling (§11) and lights the box through
-    the opening with an ``nx x ny`` grid of the lab's total power.
+    ``materials`` maps a surface name (``"tall block"``, ``"floor sphere"``,
+    ``"walls"`` for every room surface, ...) to a :func:`make_material` row that
+    replaces its diffuse default; ``colours`` maps colour names to new linear
+    RGB values. ``area_light = (nx, ny, jittered)`` opens the ceiling (§11)
+    and lights the box through the opening with an ``nx x ny`` grid of the
+    lab's total power. ``closed`` is §12's final room: walls, floor and
+    ceiling extended past the camera and a front wall behind it, and a light
+    fixture hanging around the opening.
     """
     palette = dict(COLOURS, **(colours or {}))
-    overrides = materials or {}
-    tris, names = cornell_triangles()
-    surface_index = {s: i for i, (s, _) in enumerate(SURFACES)}
-    unknown = set(overrides) - set(surface_index) - {s["name"] for s in SPHERES}
+    overrides = dict(materials or {})
+    room = {"floor", "left wall", "right wall", "ceiling", "back wall", "front wall"}
+    walls = overrides.pop("walls", None)  # one material for every room surface, in its own colour
+    known = {s for s, _ in SURFACES} | room | {s["name"] for s in SPHERES}
+    unknown = set(overrides) - known
     if unknown:
-        raise SceneError(f"materials: unknown surface {sorted(unknown)[0]!r}; use one of "
-                         f"{', '.join([*surface_index, *(s['name'] for s in SPHERES)])}")
+        raise SceneError(f"materials: unknown surface {sorted(unknown)[0]!r}; use one of walls, {', '.join(sorted(known))}")
 
-    def material(surface: str, colour: str) -> dict:
-        default = make_material("diffuse", (1.0, 1.0, 1.0) if white else palette[colour])
-        return overrides.get(surface, default)
+    rows: list[dict] = []
+    row_of: dict[str, int] = {}
 
-    materials = [material(name, c) for name, c in SURFACES]
-    tri_mat = [surface_index[n] for n in names]
+    def material_id(surface: str, colour: str) -> int:
+        if surface not in row_of:
+            albedo = (1.0, 1.0, 1.0) if white else palette[colour]
+            material = overrides.get(surface, make_material("diffuse", albedo))
+            if walls is not None and surface in room and surface not in overrides:
+                material = dict(walls, albedo=albedo)
+            row_of[surface] = len(rows)
+            rows.append(material)
+        return row_of[surface]
+
+    colour_of = dict(SURFACES)
+    tris, names = cornell_triangles()
+    groups = [(t, n) for t, n in zip(tris, names) if not (area_light is not None and n == "ceiling")]
     if area_light is not None:
-        keep = [i for i, n in enumerate(names) if n != "ceiling"]
         ceiling, emitter = ceiling_with_opening()
-        materials.append(make_material("emitter", (1.0, 1.0, 1.0)))
-        tris = np.concatenate([tris[keep], ceiling, emitter])
-        tri_mat = [tri_mat[i] for i in keep] + [surface_index["ceiling"]] * len(ceiling)
-        tri_mat += [len(materials) - 1] * len(emitter)
+        groups += [(t, "ceiling") for t in ceiling]
+        if closed:
+            groups += [(t, "fixture") for t in light_fixture()]
+            colour_of["fixture"] = "white"
+        groups += [(t, "light") for t in emitter]
+        rows_light = make_material("emitter", (1.0, 1.0, 1.0))
+        overrides.setdefault("light", rows_light)
+        colour_of["light"] = "white"
+    if closed:
+        for name, t in room_extension():
+            groups.append((t, name))
+        colour_of["front wall"] = "white"
+    tri_mat = [material_id(n, colour_of[n]) for _, n in groups]
+    tris = np.asarray([t for t, _ in groups])
+
     centers = radii = sph_mat = None
     if spheres:
-        for s in SPHERES:
-            materials.append(material(s["name"], s["colour"]))
         centers = [s["center"] for s in SPHERES]
         radii = [s["radius"] for s in SPHERES]
-        sph_mat = list(range(len(SURFACES), len(SURFACES) + len(SPHERES)))
+        sph_mat = np.asarray([material_id(s["name"], s["colour"]) for s in SPHERES])
     scene = make_scene(
         triangles=tris,
         triangle_material=tri_mat,
         spheres_center=centers,
         spheres_radius=radii,
-        spheres_material=np.asarray(sph_mat) if sph_mat else None,
-        materials=materials,
+        spheres_material=sph_mat,
+        materials=rows,
         light_position=light_position,
         light_power=light_power,
         ambient=ambient,
@@ -138,12 +160,14 @@ def _light(down=0.0, forward=0.0):
     return (LIGHT_POSITION[0], LIGHT_POSITION[1] + down, LIGHT_POSITION[2] + forward)
 
 
-_FIGURES: dict[str, tuple[str, Callable]] = {}
+_FIGURES: dict[str, tuple[str, Callable, tuple[int, int]]] = {}
 
 
-def _figure(name: str, description: str):
+def _figure(name: str, description: str, size: tuple[int, int] = (500, 500)):
+    """Register a preset; ``size`` is its default image size (the report's)."""
+
     def register(fn):
-        _FIGURES[name] = (description, fn)
+        _FIGURES[name] = (description, fn, size)
         return fn
 
     return register
@@ -281,13 +305,77 @@ def _fig29(c):
     return scene, c, SPECULAR.replace(max_bounces=20)
 
 
-PRESETS: dict[str, str] = {name: desc for name, (desc, _) in _FIGURES.items()}
+def _soft(jittered: bool, n: int):
+    def build(c):
+        return cornell_scene(area_light=(n, n, jittered)), c, SHADOWS
+
+    return build
 
 
-def get_preset(name: str, width: int = 500, height: int = 500) -> Preset:
-    """Build preset ``name`` at ``width x height``; raises :class:`SceneError` for unknown names."""
+for _fig, _n in (("fig31", 4), ("fig32", 8), ("fig33", 16)):
+    _figure(_fig, f"soft shadows: {_n * _n} uniform lights on the ceiling opening (report 11.1)")(_soft(False, _n))
+for _fig, _n in (("fig35", 4), ("fig36", 8), ("fig37", 16)):
+    _figure(_fig, f"soft shadows: {_n * _n} jittered lights on the ceiling opening (report 11.2)")(_soft(True, _n))
+
+#: §12's final room: semi-specular walls (r = 0.8), fig. 29's glass and mirror
+#: objects and colours, a light fixture under the opening.
+SEMI_SPECULAR_WALLS = make_material("semi_specular", reflectance=0.8)
+
+
+def final_scene(nx: int, ny: int, jittered: bool) -> Scene:
+    """The room of §12 / fig. 39 lit by an ``nx x ny`` grid."""
+    semi = make_material("semi_specular", FIG29_COLOURS["blue"], reflectance=0.8)
+    return cornell_scene(
+        spheres=True,
+        colours=FIG29_COLOURS,
+        void=FIG29_VOID,
+        area_light=(nx, ny, jittered),
+        closed=True,
+        materials={
+            "walls": SEMI_SPECULAR_WALLS,
+            "short block": FRESNEL_GLASS,
+            "floor sphere": FRESNEL_GLASS,
+            "wall sphere": MIRROR,
+            "tall block": semi,
+        },
+    )
+
+
+FINAL = Settings(shading="direct", shadows=True, max_bounces=20, min_weight=1e-4)
+
+
+@_figure("fig38", "the multithreading benchmark scene: final room, 1 light, 15 bounces (report 12.1)", (250, 250))
+def _fig38(c):
+    return final_scene(1, 1, False), c, FINAL.replace(max_bounces=15)
+
+
+@_figure("fig39", "the final scene: closed room, 256 jittered lights, 20 bounces (report 12)", (2000, 2000))
+def _fig39(c):
+    return final_scene(16, 16, True), c, FINAL
+
+
+PRESETS: dict[str, str] = {name: desc for name, (desc, _, _) in _FIGURES.items()}
+
+
+def default_size(name: str) -> tuple[int, int]:
+    """The preset's own image size (the report's), e.g. 2000 x 2000 for fig39."""
+    _check_name(name)
+    return _FIGURES[name][2]
+
+
+def _check_name(name: str) -> None:
     if name not in _FIGURES:
         raise SceneError(f"scene: unknown scene {name!r}; run 'jaxrt scenes' to list them ({', '.join(_FIGURES)})")
-    description, build = _FIGURES[name]
+
+
+def get_preset(name: str, width: int | None = None, height: int | None = None) -> Preset:
+    """Build preset ``name`` (at its own size unless ``width``/``height`` are given).
+
+    Raises :class:`SceneError` for unknown names.
+    """
+    _check_name(name)
+    description, build, (w0, h0) = _FIGURES[name]
+    width = w0 if width is None else width
+    height = h0 if height is None else height
     scene, camera, settings = build(cam.make_camera(width, height))
     return Preset(name, description, scene, camera, settings)

@@ -120,3 +120,46 @@ def ceiling_with_opening(bounds=None) -> tuple[np.ndarray, np.ndarray]:
         + _rectangle(-1, x0, z0, z1) + _rectangle(x1, 1, z0, z1)
     )
     return np.asarray(ceiling), np.asarray(_rectangle(x0, x1, z0, z1))
+
+
+#: §12's closed room: walls, floor and ceiling run on to this z, where a front
+#: wall closes the room behind the camera (at z = -3).
+FRONT_Z = -3.5
+#: The fixture hangs this far below the ceiling around the opening.
+FIXTURE_DEPTH = 0.06
+
+
+def _quad(a, b, c, d, inward) -> list:
+    """Two triangles for the planar quad ``a b c d``, wound so the normal
+    ``normalize(cross(v2 - v0, v1 - v0))`` has a positive dot with ``inward``."""
+    a, b, c, d = (np.asarray(p, np.float64) for p in (a, b, c, d))
+    out = []
+    for v0, v1, v2 in ((a, b, c), (a, c, d)):
+        n = np.cross(v2 - v0, v1 - v0)
+        out.append([v0, v1, v2] if n @ np.asarray(inward) > 0 else [v0, v2, v1])
+    return out
+
+
+def room_extension() -> list[tuple[str, np.ndarray]]:
+    """Triangles that extend the room from ``z = -1`` to ``FRONT_Z`` and close it."""
+    z0, z1 = FRONT_Z, -1.0
+    parts = {
+        "floor": _quad((-1, 1, z0), (1, 1, z0), (1, 1, z1), (-1, 1, z1), (0, -1, 0)),
+        "ceiling": _quad((-1, -1, z0), (1, -1, z0), (1, -1, z1), (-1, -1, z1), (0, 1, 0)),
+        "left wall": _quad((-1, -1, z0), (-1, 1, z0), (-1, 1, z1), (-1, -1, z1), (1, 0, 0)),
+        "right wall": _quad((1, -1, z0), (1, 1, z0), (1, 1, z1), (1, -1, z1), (-1, 0, 0)),
+        "front wall": _quad((-1, -1, z0), (1, -1, z0), (1, 1, z0), (-1, 1, z0), (0, 0, 1)),
+    }
+    return [(name, np.asarray(t)) for name, tris in parts.items() for t in tris]
+
+
+def light_fixture(bounds=None, depth=FIXTURE_DEPTH) -> np.ndarray:
+    """Four thin panels hanging around the opening, facing inwards and outwards."""
+    x0, x1, z0, z1 = bounds or opening_bounds()
+    y0, y1 = -1.0, -1.0 + depth
+    tris = []
+    tris += _quad((x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0), (0, 0, -1))
+    tris += _quad((x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1), (0, 0, 1))
+    tris += _quad((x0, y0, z0), (x0, y0, z1), (x0, y1, z1), (x0, y1, z0), (-1, 0, 0))
+    tris += _quad((x1, y0, z0), (x1, y0, z1), (x1, y1, z1), (x1, y1, z0), (1, 0, 0))
+    return np.asarray(tris)
