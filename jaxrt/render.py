@@ -63,7 +63,7 @@ class Settings:
     shading: str = "direct"
     shadows: bool = True
     method: str = "moller-trumbore"
-    kernel: str = "plain"
+    kernel: str = "fast"
     chunk_size: int = 1 << 16
     model: str = "report"
     max_bounces: int = 10
