@@ -26,6 +26,13 @@ INF = float("inf")  # a Python float: importing jaxrt must not start the JAX bac
 #: relative, so it means the same at every scene scale.
 PARALLEL_COS = 1e-7
 
+#: Slack of the barycentric edge test. With exact ``u >= 0, v >= 0, u + v <= 1``
+#: in float32, a ray through the shared edge of two triangles can be rejected
+#: by both (black pixels on the Cornell box's wall diagonals, seen at 256^2 and
+#: 500^2). 2**-17 of an edge closes the crack; a ray then may hit both
+#: triangles at the same ``t``, which argmin resolves.
+EDGE_EPS = 2.0**-17
+
 
 class TriangleHit(NamedTuple):
     """``t`` along the ray (``inf`` on a miss) and barycentrics ``u`` (towards v1), ``v`` (towards v2)."""
@@ -40,9 +47,9 @@ def _finish(t, u, v, det, area2, t_min) -> TriangleHit:
     # keeps every output finite so no NaN leaks into argmin or gradients.
     hit = (
         (jnp.abs(det) > PARALLEL_COS * area2)
-        & (u >= 0)
-        & (v >= 0)
-        & (u + v <= 1)
+        & (u >= -EDGE_EPS)
+        & (v >= -EDGE_EPS)
+        & (u + v <= 1 + EDGE_EPS)
         & (t > t_min)
     )
     return TriangleHit(jnp.where(hit, t, INF), jnp.where(hit, u, 0.0), jnp.where(hit, v, 0.0))
@@ -108,9 +115,13 @@ def _intersect_sphere(o, d, center, radius, t_min):
     oc = o - center
     a = dot(d, d)
     b = dot(oc, d)  # half of the report's b
-    c = dot(oc, oc) - radius * radius
-    perp = oc - (b / a) * d
-    disc = a * (radius * radius - dot(perp, perp))  # = b^2 - a c, without cancellation
+    perp = oc - (b / a) * d  # centre to the ray's line
+    h = radius * radius - dot(perp, perp)  # r^2 - distance^2, without cancellation
+    disc = a * h  # = b^2 - a c
+    # c = |oc|^2 - r^2 written through h, so that c and disc are computed from
+    # the same rounded h: for a ray starting on the sphere both are rounding
+    # noise, and only consistent noise keeps c / q, the near root, small.
+    c = b * b / a - h
     hit = disc >= 0
     q = -(b + jnp.where(b >= 0, 1.0, -1.0) * jnp.sqrt(jnp.maximum(disc, 0.0)))
     t0 = c / jnp.where(q == 0, 1.0, q)

@@ -47,7 +47,9 @@ class Surface(NamedTuple):
     ``point (N, 3)``; ``normal (N, 3)`` unit, facing the incoming ray;
     ``geometric_normal (N, 3)`` unit, as stored (outward for spheres);
     ``material (N,)`` row of the material table (0 on a miss);
-    ``hit (N,)`` bool; ``t (N,)``.
+    ``hit (N,)`` bool; ``t (N,)``; ``extent (N,)`` the largest coordinate
+    magnitude of the hit primitive (its vertices, or centre plus radius),
+    which bounds the float32 error of the intersection (see :func:`spawn`).
     """
 
     point: Array
@@ -56,6 +58,7 @@ class Surface(NamedTuple):
     material: Array
     hit: Array
     t: Array
+    extent: Array
 
 
 def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
@@ -72,16 +75,19 @@ def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
     point = o + t_safe[:, None] * d
     n_tri = scene.triangles.count
     prim = jnp.maximum(hit.prim, 0)
-    # Rows: triangles (nx, ny, nz, material, 0), spheres (cx, cy, cz, material, 1/r).
+    # Rows: triangles (nx, ny, nz, material, 0, extent),
+    #       spheres   (cx, cy, cz, material, 1/r, extent).
     rows = []
     if n_tri:
         tri = scene.triangles
+        extent = jnp.max(jnp.abs(tri.vertices), axis=(1, 2))[:, None]
         rows.append(jnp.concatenate([tri.normal, tri.material[:, None].astype(jnp.float32),
-                                     jnp.zeros((n_tri, 1), jnp.float32)], axis=-1))
+                                     jnp.zeros((n_tri, 1), jnp.float32), extent], axis=-1))
     if scene.has_spheres:
         sph = scene.spheres
+        extent = (jnp.max(jnp.abs(sph.center), axis=1) + sph.radius)[:, None]
         rows.append(jnp.concatenate([sph.center, sph.material[:, None].astype(jnp.float32),
-                                     1.0 / sph.radius[:, None]], axis=-1))
+                                     1.0 / sph.radius[:, None], extent], axis=-1))
     row = jnp.take(jnp.concatenate(rows), prim, axis=0, mode="clip")
     material = row[:, 3].astype(jnp.int32)  # exact: ids are far below 2**24
     if scene.has_spheres:
@@ -98,18 +104,22 @@ def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
         material=jnp.where(found, material, 0),
         hit=found,
         t=t_safe,
+        extent=jnp.where(found, row[:, 5], 0.0),
     )
 
 
-def spawn(point: Vec3, normal: Vec3, t: Array, toward: int = 1) -> Vec3:
+def spawn(point: Vec3, normal: Vec3, t: Array, toward: int = 1, extent=0.0) -> Vec3:
     """Origin for a secondary ray leaving ``point``, off the surface by a relative ``SPAWN_EPS``.
 
     ``toward=+1`` offsets to the side ``normal`` points to (reflection, shadow
     rays), ``-1`` to the other side (refraction). The offset scales with
-    ``max(|point|_inf, t)``, the size of the float32 error in the hit point, so
-    it holds for scenes from 1e-4 to 1e4 units.
+    ``max(|point|_inf, t, extent)``: the float32 error of a hit point grows with
+    the ray's length, its position and the coordinates of the primitive it was
+    computed from (a huge ground triangle hit near the origin has an error of
+    the size of its far vertices' ulps). So it holds for scenes from 1e-4 to
+    1e4 units and for large primitives next to small ones.
     """
-    scale = jnp.maximum(_max_abs(point), t) * SPAWN_EPS
+    scale = jnp.maximum(jnp.maximum(_max_abs(point), t), extent) * SPAWN_EPS
     return point + (toward * scale)[:, None] * normal
 
 
@@ -133,7 +143,7 @@ def _direct_light(scene, srf, intersector):
     if intersector is None:
         return D
     with jax.named_scope("shadow_rays"):
-        origin = spawn(srf.point, srf.normal, srf.t)
+        origin = spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
         to_light = scene.light.position - origin
         dist = jnp.sqrt(_dot(to_light, to_light))
         # The shadow ray is the segment between the offset origin and the light;

@@ -43,7 +43,7 @@ def floor_points(xz):
     n = len(xz)
     point = jnp.asarray(np.stack([xz[:, 0], np.ones(n), xz[:, 1]], -1), jnp.float32)
     up = jnp.broadcast_to(jnp.asarray([0.0, -1.0, 0.0]), (n, 3))  # faces the light (y is down)
-    return Surface(point, up, up, jnp.zeros(n, jnp.int32), jnp.ones(n, bool), jnp.ones(n))
+    return Surface(point, up, up, jnp.zeros(n, jnp.int32), jnp.ones(n, bool), jnp.ones(n), jnp.full((n,), 10.0))
 
 
 @jax.jit(static_argnames=("shadows",))

@@ -1,5 +1,6 @@
 """render.py: compilation counting, what a program contains, chunking and tiles."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -111,3 +112,40 @@ def test_image_is_finite_float32(fig14):
 def test_bad_settings_name_the_field(field, value, words):
     with pytest.raises(jaxrt.SceneError, match=words):
         Settings(**{field: value})
+
+
+def test_no_cracks_between_triangles_sharing_an_edge():
+    # Rays through the walls' diagonals used to slip between both triangles
+    # (e.g. pixel (198, 198) at 256^2). The box fills the whole frame, so a
+    # single void pixel is a crack.
+    for kernel in ("plain", "fast"):
+        for method in ("inverse", "moller-trumbore"):
+            p = jaxrt.get_preset("fig02", 256, 256)
+            image = np.asarray(render(p.scene, p.camera, p.settings.replace(kernel=kernel, method=method)))
+            assert (image.sum(-1) > 0).all(), (kernel, method, np.argwhere(image.sum(-1) == 0)[:5])
+
+
+def test_secondary_rays_leave_a_huge_triangle_near_the_origin():
+    # A ground triangle 2e4 units across, tilted, passing near the origin, hit
+    # from 1 unit above: the hit point's float32 error is set by the far
+    # vertices (~1e4 * 6e-8), not by |p| or t, so the spawn offset must scale
+    # with the primitive's extent (shading.Surface.extent).
+    from jaxrt.geometry import intersect_triangle_moller_trumbore as mt
+    from jaxrt.shading import spawn
+
+    n = np.array([np.sin(0.17), np.cos(0.17), 0.0])
+    t1 = np.cross(n, [0, 0, 1.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    v = np.stack([-1e4 * t1 - 1e4 * t2, 1e4 * t1 - 1e4 * t2, 1e4 * t2]).astype(np.float32)
+    rng = np.random.default_rng(0)
+    o = np.tile(n, (1000, 1)).astype(np.float32)
+    d = (-n + 0.3 * rng.normal(size=(1000, 3))).astype(np.float32)
+    f = jax.jit(jax.vmap(lambda o, d: mt(o, d, v[0], v[1], v[2]).t))
+    t = f(o, d)
+    p = o + t[:, None] * d
+    up = (n + 0.5 * rng.normal(size=(1000, 3)) * [1, 0, 1]).astype(np.float32)
+    normal = np.broadcast_to(n.astype(np.float32), (1000, 3))
+    origin = spawn(p, normal, t, +1, extent=np.abs(v).max())
+    assert np.isfinite(np.asarray(t)).all()
+    assert not np.isfinite(np.asarray(f(origin, up))).any()

@@ -108,7 +108,7 @@ def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
     if mats.has("semi_specular"):
         refl_w = jnp.where(kind("semi_specular"), 1.0 - mats.reflectance[m], refl_w)
     refl_dir = optics.reflect(p.direction, srf.normal)
-    refl_org = spawn(srf.point, srf.normal, srf.t, +1)
+    refl_org = spawn(srf.point, srf.normal, srf.t, +1, srf.extent)
     zero = jnp.zeros_like(w)
     if not mats.has(*REFRACTIVE_KINDS):  # static: no refraction code at all
         return contribution, Children(
@@ -121,7 +121,7 @@ def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
     with jax.named_scope("refraction"):
         ori = optics.orient(p.direction, srf.geometric_normal, mats.ior[m])
         refr_dir, tir = optics.refract(p.direction, ori.normal, ori.eta)
-        refr_org = spawn(srf.point, ori.normal, srf.t, -1)
+        refr_org = spawn(srf.point, ori.normal, srf.t, -1, srf.extent)
         loss = jnp.where(ori.entering, mats.absorption[m], 0.0)
         # glass (§8): all light refracts, or all reflects under TIR
         is_glass = kind("glass")
