@@ -94,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="split the frame over N devices (on the CPU: N host devices); same image for any N")
     r.add_argument("--tile-size", type=_positive_int("--tile-size"), default=1 << 18,
                    help="pixels per tile (progress and Ctrl-C work tile by tile)")
+    r.add_argument("--frames", type=_positive_int("--frames"), default=None,
+                   help="render a fly-through of N frames (the camera moves as in figs 3-6): "
+                        "numbered files, or one animated .gif")
     r.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     r.add_argument("--no-cache", action="store_true", help="do not use the persistent compilation cache")
     return parser
@@ -102,7 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _render(args) -> int:
     from . import io
 
-    io.image_format(args.out)  # fail before any work
+    if args.frames and args.out.lower().endswith(".gif"):
+        pass  # an animation
+    else:
+        io.image_format(args.out)  # fail before any work
     io._check_writable(__import__("pathlib").Path(args.out))
     from .camera import check_size
     from .scenes import default_size
@@ -132,6 +138,8 @@ def _render(args) -> int:
 
     from .render import RenderInterrupted
 
+    if args.frames:
+        return _render_frames(args, preset, settings)
     devices = None
     if args.devices:
         devices = jax.devices()[: args.devices]
@@ -169,6 +177,46 @@ def _with_lights(preset, spec: str):
         )
     light = with_grid(preset.scene.area_light, nx, ny, jittered)
     return dataclasses.replace(preset, scene=preset.scene.replace(area_light=light))
+
+
+def fly_through(camera, n: int):
+    """``n`` cameras moving from 1.0 behind the preset's camera to 1.5 in front of it,
+    turning gently, like the report's figs 3-6."""
+    import numpy as np
+
+    from .camera import move, rotate_yaw
+
+    ts = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
+    return [rotate_yaw(move(camera, forward=-1.0 + 2.5 * t), 0.25 * np.sin(2 * np.pi * t)) for t in ts]
+
+
+def _render_frames(args, preset, settings) -> int:
+    """``--frames``: batches of frames through one vmapped, jit-compiled call."""
+    import numpy as np
+    from tqdm.auto import tqdm
+
+    from . import io
+    from .parallel import render_batch, stack_cameras
+
+    cameras = fly_through(preset.camera, args.frames)
+    batch = max(1, min(len(cameras), (1 << 20) // (args.width * args.height)))  # ~1M pixels per call
+    frames = []
+    start = time.perf_counter()
+    with tqdm(total=len(cameras), unit="frame", disable=args.no_progress, desc="frames") as bar:
+        for k in range(0, len(cameras), batch):
+            group = cameras[k : k + batch]
+            group += [group[-1]] * (batch - len(group))  # one static batch size: one executable
+            out = np.asarray(render_batch(preset.scene, stack_cameras(group), settings, args.seed))
+            frames.extend(out[: len(cameras) - k])
+            bar.update(min(batch, len(cameras) - k))
+    seconds = time.perf_counter() - start
+    if args.out.lower().endswith(".gif"):
+        written = [io.save_animation(args.out, frames)]
+    else:
+        written = [io.save_image(p, f) for p, f in zip(io.frame_paths(args.out, len(frames)), frames)]
+    print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} in {seconds:.2f} s -> "
+          f"{written[0]}{' ...' if len(written) > 1 else ''}", file=sys.stderr)
+    return 0
 
 
 #: Colour of pixels an interrupted render did not reach.

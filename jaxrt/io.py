@@ -85,6 +85,32 @@ def save_image(path, image) -> Path:
     return path
 
 
+def frame_paths(path, n: int) -> list[Path]:
+    """Numbered file names for ``n`` frames: ``shot.png`` -> ``shot_0000.png``, ..."""
+    path = Path(path)
+    digits = max(4, len(str(n - 1)))
+    return [path.with_name(f"{path.stem}_{k:0{digits}d}{path.suffix}") for k in range(n)]
+
+
+def save_animation(path, frames, fps: float = 12.0) -> Path:
+    """Write linear frames ``(F, H, W, 3)`` as an animated GIF (sRGB, 8-bit), atomically."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    if path.suffix.lower() != ".gif":
+        raise ImageIOError(f"out: an animation needs a .gif name, got {str(path)!r}")
+    _check_writable(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".gif", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        iio.imwrite(tmp, np.stack([encode_srgb(f) for f in frames]), extension=".gif", duration=1000 / fps, loop=0)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 def load_image(path) -> np.ndarray:
     """Read an image written by :func:`save_image` back as linear float32 ``(H, W, 3)``."""
     path = Path(path)

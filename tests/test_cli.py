@@ -111,3 +111,19 @@ def test_console_script_runs_as_a_process(tmp_path):
     assert out.stat().st_size > 0
     bad = subprocess.run([sys.executable, "-m", "jaxrt.cli", "render", "--out", "x.gif"], capture_output=True, text=True)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_frames_write_a_numbered_sequence_and_an_animation(tmp_path, capsys):
+    from jaxrt.cli import fly_through
+
+    base = ["render", "--scene", "fig02", "--width", "10", "--height", "8", "--no-progress"]
+    assert run(capsys, *base, "--frames", "3", "--out", str(tmp_path / "f.npy"))[0] == 0
+    frames = [np.load(tmp_path / f"f_{k:04d}.npy") for k in range(3)]
+    p = jaxrt.get_preset("fig02", 10, 8)
+    for frame, cam in zip(frames, fly_through(p.camera, 3)):
+        np.testing.assert_allclose(frame, np.asarray(jaxrt.render(p.scene, cam, p.settings)), atol=1e-6)
+    assert np.abs(frames[0] - frames[2]).max() > 0.1  # the camera moved
+    assert run(capsys, *base, "--frames", "4", "--out", str(tmp_path / "f.gif"))[0] == 0
+    import imageio.v3 as iio
+
+    assert iio.imread(tmp_path / "f.gif", index=None).shape[:3] == (4, 8, 10)
