@@ -269,30 +269,37 @@ _TESTS = {"inverse": _inverse_test, "moller-trumbore": _mt_test}
 
 def _sphere_table(spheres, origin: Array | None) -> Array:
     c, rad = spheres.center, spheres.radius[:, None]
-    if origin is None:
-        return jnp.concatenate([c, rad * rad], axis=-1)
-    oc = origin - c
-    return jnp.concatenate([oc, jnp.sum(oc * oc, axis=-1, keepdims=True) - rad * rad, rad * rad], axis=-1)
+    # With a shared origin the table holds o - c instead of c.
+    return jnp.concatenate([c if origin is None else origin - c, rad * rad], axis=-1)
 
 
 def _sphere_test(row, r: _Rays, shared: bool):
-    """geometry.intersect_sphere's cancellation-free form, on ray arrays; returns (t, True)."""
+    """:func:`jaxrt.geometry.intersect_sphere` line by line, on ray arrays.
+
+    The discriminant from the centre's distance to the ray's line (no
+    cancellation for far origins), ``c`` from the same rounded ``h`` (a ray
+    leaving the sphere gets a consistently tiny near root), roots as
+    ``c / q`` and ``q / a``. Returns ``(t, disc >= 0)``; the caller's ``t > 0``
+    test drops spheres behind the ray.
+    """
     if shared:
-        ocx, ocy, ocz, cc, r2 = row[0], row[1], row[2], row[3], row[4]
+        ocx, ocy, ocz = row[0], row[1], row[2]
     else:
-        ocx, ocy, ocz, r2 = r.ox - row[0], r.oy - row[1], r.oz - row[2], row[3]
-        cc = ocx * ocx + ocy * ocy + ocz * ocz - r2
+        ocx, ocy, ocz = r.ox - row[0], r.oy - row[1], r.oz - row[2]
+    r2 = row[3]
     a = r.dx * r.dx + r.dy * r.dy + r.dz * r.dz
     b = ocx * r.dx + ocy * r.dy + ocz * r.dz
     k = b / a
     px, py, pz = ocx - k * r.dx, ocy - k * r.dy, ocz - k * r.dz
-    disc = a * (r2 - (px * px + py * py + pz * pz))
+    h = r2 - (px * px + py * py + pz * pz)
+    disc = a * h
+    c = b * k - h
     q = -(b + jnp.where(b >= 0, 1.0, -1.0) * jnp.sqrt(jnp.maximum(disc, 0.0)))
-    t0 = cc / jnp.where(q == 0, 1.0, q)
+    t0 = c / jnp.where(q == 0, 1.0, q)
     t1 = q / a
     lo, hi = jnp.minimum(t0, t1), jnp.maximum(t0, t1)
-    lo = jnp.where(q == 0, 0.0, lo)
-    t = jnp.where(lo > 0, lo, hi)  # the caller's t > 0 test drops hi <= 0
+    lo = jnp.where(q == 0, 0.0, lo)  # origin on the sphere, ray tangent: only t = 0
+    t = jnp.where(lo > 0, lo, hi)
     return t, disc >= 0
 
 

@@ -144,13 +144,12 @@ def _direct_light(scene, srf, intersector):
         return D
     with jax.named_scope("shadow_rays"):
         origin = spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
-        to_light = scene.light.position - origin
-        dist = jnp.sqrt(_dot(to_light, to_light))
-        # The shadow ray is the segment between the offset origin and the light;
-        # it is traced from the light's end, so that all shadow rays share one
-        # origin (the light), which a kernel can fold into per-triangle
-        # constants as it does for camera rays (docs/performance.md).
-        # Anything strictly between the two ends blocks the light either way.
-        from_light = to_light * (-1.0 / dist)[:, None]
-        blocked = intersector.occluded(scene, scene.light.position, from_light, dist)
+        # The shadow ray is the segment between the offset origin and the
+        # light, traced from the light's end as L + t (origin - L), t in (0, 1):
+        # all shadow rays then share one origin (the light), which a kernel can
+        # fold into per-triangle constants as it does for camera rays, and the
+        # segment needs no normalisation (docs/performance.md). Anything
+        # strictly between the two ends blocks the light either way.
+        light = scene.light.position
+        blocked = intersector.occluded(scene, light, origin - light, jnp.ones_like(srf.t))
         return jnp.where(blocked[:, None], 0.0, D)

@@ -28,10 +28,11 @@ SIZE = 48  # Cornell-preset ray batches: 2304 rays
 #: 2**-(23 - k) = 3.8e-6 short; 2**-17 is that plus a float32 rounding margin
 #: of the two kernels' different formulas (a few 1e-7).
 T_RTOL = 2.0**-17
-#: Absolute tolerance on t, for the Cornell box (coordinates of size 1): a hit
-#: close to its ray's origin (shadow rays leaving a corner) has t << 1, and
-#: then the rounding of coordinates of size 1 (a few 1e-7) dominates, not t's.
-T_ATOL = 2e-6
+#: Absolute tolerance on the distance t |d|, as a fraction of the scene's
+#: size: a hit close to its ray's origin (a shadow ray leaving a corner) is
+#: at t << 1, and then the rounding of the coordinates (a few 1e-7 of the
+#: scene's size) dominates, not t's own.
+T_ATOL_SCENE = 2.0**-19
 
 
 def _cornell_rays(name):
@@ -59,7 +60,7 @@ def _assert_same_hits(plain, fast, max_ties):
     np.testing.assert_array_equal(fp < 0, np.isinf(ft))
     hit = np.isfinite(pt)
     assert np.isfinite(ft[hit]).all(), "the fast kernel missed a primitive the plain kernel hit"
-    np.testing.assert_allclose(ft[hit], pt[hit], rtol=T_RTOL, atol=T_ATOL)
+    np.testing.assert_allclose(ft[hit], pt[hit], rtol=T_RTOL, atol=T_ATOL_SCENE)  # |d| = 1, size 1
     # A ray exactly along an edge shared by two triangles can round to
     # "outside" in both in the plain kernel (a crack); the fast kernel's
     # EDGE_EPS closes it.
@@ -89,11 +90,13 @@ def test_shadow_rays_match_plain_kernel(method):
     to_light = scene.light.position - origin
     dist = jnp.linalg.norm(to_light, axis=-1)
     toward = to_light / dist[:, None]
-    # Both directions of the same segments: from the light (shared origin, as
-    # direct_light traces them) and from the surface (one origin per ray).
-    for o_, d_ in ((scene.light.position, -toward), (origin, toward)):
-        plain = np.asarray(_occluded["plain", method](scene, o_, d_, dist))
-        fast = np.asarray(_occluded["fast", method](scene, o_, d_, dist))
+    # The same segments three ways: as direct_light traces them (from the
+    # light, L + t (origin - L) for t < 1), from the light with unit
+    # directions, and from the surface (one origin per ray).
+    light = scene.light.position
+    for o_, d_, t_max in ((light, origin - light, jnp.ones_like(dist)), (light, -toward, dist), (origin, toward, dist)):
+        plain = np.asarray(_occluded["plain", method](scene, o_, d_, t_max))
+        fast = np.asarray(_occluded["fast", method](scene, o_, d_, t_max))
         assert 0.05 < plain.mean() < 0.95  # the frame has both light and shadow
         # Points in the room's concave corners lie on two walls within
         # rounding, so whether the other wall shadows them is a tie: 1 %.
@@ -139,9 +142,11 @@ def _random_case(seed, scale, shared):
 
 def _clear_rays(scene, o, d, scale):
     """Rays whose answer does not hinge on rounding (float64, Cramer's rule):
-    not within 1e-3 of a triangle's edge (barycentric) or of grazing its
-    plane, of grazing a sphere, of a tie between the two nearest hits, or of
-    a surface at their own origin. Returns the mask and the nearest t."""
+    not within 1e-3 of a triangle's edge (barycentric), of grazing a sphere,
+    of a tie between the two nearest hits, or of a surface at their own
+    origin, and not within 3 degrees of a triangle's plane (a grazing ray's t
+    comes from a plane distance that cancels by 1 / cos: at cos 0.05 that is
+    20 float32 ulps, still inside T_RTOL). Returns the mask and the nearest t."""
     v = np.asarray(scene.triangles.vertices, np.float64)
     o = np.broadcast_to(np.asarray(o, np.float64), d.shape)[:, None]
     d = np.asarray(d, np.float64)[:, None]
@@ -155,7 +160,7 @@ def _clear_rays(scene, o, d, scale):
     cos = np.abs(np.sum(n * d, -1)) / (np.linalg.norm(n, axis=-1) * np.linalg.norm(d, axis=-1))
     margin = np.minimum(np.minimum(u, w), 1 - u - w)
     near = margin > -1e-3  # inside or nearly: these t values matter
-    clear = ~(near & (margin < 1e-3) & (t > 0)).any(1) & ~(near & (cos < 1e-3)).any(1)
+    clear = ~(near & (margin < 1e-3) & (t > 0)).any(1) & ~(near & (cos < 0.05)).any(1)
     t_tri = np.where((margin >= 0) & (t > 0), t, np.inf)
     cen = np.asarray(scene.spheres.center, np.float64)[None]
     r = np.asarray(scene.spheres.radius, np.float64)[None]
@@ -191,7 +196,8 @@ def test_random_scenes_match_plain_kernel_away_from_edges(seed, scale, shared, m
     np.testing.assert_array_equal(fp, pp)
     hit = np.isfinite(pt)
     np.testing.assert_array_equal(np.isfinite(ft), hit)
-    np.testing.assert_allclose(ft[hit], pt[hit], rtol=T_RTOL)
+    length = np.linalg.norm(d[clear][hit], axis=-1)
+    np.testing.assert_allclose(ft[hit] * length, pt[hit] * length, rtol=T_RTOL, atol=T_ATOL_SCENE * scale)
     # Shadow queries: t_max on either side of the nearest hit, never within
     # 1 % of it, so the answer is "blocked" exactly when t_max is beyond it.
     rng = np.random.default_rng(seed + 1)
