@@ -53,14 +53,15 @@ AMBIGUOUS_DELTA = 1 / 64
 #: pixel is a larger share than at 64x64); past this the comparison would stop
 #: meaning anything.
 MAX_AMBIGUOUS_FRACTION = 0.08
-#: Mean absolute error over the unambiguous pixels. Measured: 1e-6 to 3e-6
-#: for figs. 16-17, 4e-5 (report) and 6e-6 (physical) for fig. 29. Nearly all
-#: of it is jaxrt's float32 spawn offset (``jaxrt.shading.spawn``, 2**-13 of
-#: the distance travelled: 3e-4 units for a camera ray, against the
+#: Mean absolute error over the unambiguous pixels. Measured (fast kernel,
+#: the preset default): 2e-6 to 3e-6 for figs. 16-17, 4e-5 (report) and 6e-6
+#: (physical) for fig. 29. Nearly all of it is jaxrt's float32 spawn offset
+#: (``jaxrt.shading.spawn``: 2**-13 of the larger of the distance travelled
+#: and the primitive's size, 3e-4 units for a camera ray, against the
 #: reference's 1e-9): with that offset put into the reference the MAE falls
-#: to 2e-8 to 4e-8. 1e-4 still fails on a wrong weight on any branch a few
-#: percent of the pixels take (a 5 % smoked loss applied on exit too, T and
-#: 1 - T swapped, a missing TIR).
+#: to 2e-8 to 4e-8 with the plain kernel, 1e-6 with the fast one. 1e-4 still
+#: fails on a wrong weight on any branch a few percent of the pixels take (a
+#: 5 % smoked loss applied on exit too, T and 1 - T swapped, a missing TIR).
 MAX_MAE = 1e-4
 #: Unambiguous pixels allowed off by more than ``OFF``: a ray that circles
 #: inside the glass sphere by total internal reflection carries that offset
