@@ -79,7 +79,10 @@ def _unpack(best: Array, mask: int) -> geometry.Hit:
 
 
 class _Rays(NamedTuple):
-    """``d`` as three ``(N,)`` arrays; ``o`` as three ``(N,)`` arrays or three scalars (shared)."""
+    """``d`` as three ``(N,)`` arrays; ``o`` as three ``(N,)`` arrays or three scalars (shared).
+
+    ``inv_dd`` is ``1 / |d|^2``, computed once per ray before the sphere loop.
+    """
 
     ox: Array
     oy: Array
@@ -87,6 +90,7 @@ class _Rays(NamedTuple):
     dx: Array
     dy: Array
     dz: Array
+    inv_dd: Array | None = None
 
 
 def _rays(o: Array, d: Array) -> tuple[_Rays, bool]:
@@ -158,7 +162,7 @@ def _triangle_frame(v: Array):
     exactly the ``(t, u, v)`` of the report's system, which has one solution.
     The matrix ``[e1, e2, n]`` belongs to the triangle alone, so its inverse
     is computed once per triangle instead of once per ray and triangle, and
-    the per-ray test is two dot products, one division and two FMAs
+    the per-ray test is three dot products, one division and two FMAs
     (Woop, Benthin and Wald 2004's unit-triangle test; Baldwin and Weber,
     JCGT 2016, call it the precomputed transformation).
 
@@ -189,11 +193,20 @@ def _mt_table(v: Array, origin: Array | None) -> Array:
     e1, e2 = v1 - v0, v2 - v0
     if origin is None:
         return jnp.concatenate([v0, e1, e2], axis=-1)
-    # Möller-Trumbore with a shared origin: s = o - v0, q = s x e1 and the
-    # numerator of t, e2 . q, do not depend on the direction.
+    # Möller-Trumbore with a shared origin. With s = o - v0 fixed, each of its
+    # scalar triple products is linear in d:
+    #   det   = e1 . (d x e2) = d . (e2 x e1)
+    #   u det = s  . (d x e2) = d . (e2 x s)
+    #   v det = d  . (s x e1) = d . q
+    #   t det = e2 . q        (no d at all)
+    # so the three vectors and t's numerator are per-triangle constants and
+    # the per-ray work is three dot products and one division, like the
+    # precomputed inverse.
     s = origin - v0
     q = jnp.cross(s, e1)
-    return jnp.concatenate([e1, e2, s, q, jnp.sum(e2 * q, axis=-1, keepdims=True)], axis=-1)
+    return jnp.concatenate(
+        [jnp.cross(e2, e1), jnp.cross(e2, s), q, jnp.sum(e2 * q, axis=-1, keepdims=True)], axis=-1
+    )
 
 
 #: Barycentric slack of the edge test. Neighbouring triangles compute ``u, v``
@@ -233,11 +246,11 @@ def _inverse_test(row, r: _Rays, shared: bool):
 
 def _mt_test(row, r: _Rays, shared: bool):
     if shared:
-        e1, e2, s, q, t_num = row[0:3], row[3:6], row[6:9], row[9:12], row[12]
-        sx, sy, sz = s[0], s[1], s[2]
-    else:
-        v0, e1, e2 = row[0:3], row[3:6], row[6:9]
-        sx, sy, sz = r.ox - v0[0], r.oy - v0[1], r.oz - v0[2]
+        det = _dot(row[0:3], r.dx, r.dy, r.dz)
+        inv = 1.0 / det
+        return row[9] * inv, _inside(_dot(row[3:6], r.dx, r.dy, r.dz) * inv, _dot(row[6:9], r.dx, r.dy, r.dz) * inv)
+    v0, e1, e2 = row[0:3], row[3:6], row[6:9]
+    sx, sy, sz = r.ox - v0[0], r.oy - v0[1], r.oz - v0[2]
     # p = d x e2, det = e1 . p
     px = r.dy * e2[2] - r.dz * e2[1]
     py = r.dz * e2[0] - r.dx * e2[2]
@@ -245,16 +258,12 @@ def _mt_test(row, r: _Rays, shared: bool):
     det = e1[0] * px + e1[1] * py + e1[2] * pz
     inv = 1.0 / det
     u = (sx * px + sy * py + sz * pz) * inv
-    if shared:
-        v = _dot(q, r.dx, r.dy, r.dz) * inv
-        t = t_num * inv
-    else:
-        # q = s x e1
-        qx = sy * e1[2] - sz * e1[1]
-        qy = sz * e1[0] - sx * e1[2]
-        qz = sx * e1[1] - sy * e1[0]
-        v = (r.dx * qx + r.dy * qy + r.dz * qz) * inv
-        t = (e2[0] * qx + e2[1] * qy + e2[2] * qz) * inv
+    # q = s x e1
+    qx = sy * e1[2] - sz * e1[1]
+    qy = sz * e1[0] - sx * e1[2]
+    qz = sx * e1[1] - sy * e1[0]
+    v = (r.dx * qx + r.dy * qy + r.dz * qz) * inv
+    t = (e2[0] * qx + e2[1] * qy + e2[2] * qz) * inv
     return t, _inside(u, v)
 
 
@@ -274,33 +283,38 @@ def _sphere_table(spheres, origin: Array | None) -> Array:
 
 
 def _sphere_test(row, r: _Rays, shared: bool):
-    """:func:`jaxrt.geometry.intersect_sphere` line by line, on ray arrays.
+    """:func:`jaxrt.geometry.intersect_sphere`'s numbers, arranged to fuse.
 
-    The discriminant from the centre's distance to the ray's line (no
-    cancellation for far origins), ``c`` from the same rounded ``h`` (a ray
-    leaving the sphere gets a consistently tiny near root), roots as
-    ``c / q`` and ``q / a``. Returns ``(t, disc >= 0)``; the caller's ``t > 0``
-    test drops spheres behind the ray.
+    The same stable form: the discriminant from the centre's distance to the
+    ray's line (no cancellation for far origins), ``c`` from the same rounded
+    ``h``, roots as ``c / q`` and ``q / a``. Two changes of arrangement, both
+    because XLA:CPU splits a division or square root with several users into
+    a fusion of its own (a stored array and one more pass over the rays, per
+    sphere): ``1 / a`` comes precomputed per ray (``r.inv_dd``), so ``b / a``
+    and ``q / a`` are products; and the nearest positive root is chosen from
+    the signs of ``b`` and ``c`` rather than by comparing both roots, so
+    ``c / q`` has one user. With ``q = -(b + sign(b) sqrt(disc))``, ``b < 0``
+    (centre ahead) makes ``c / q`` the near root and ``q / a`` the far one,
+    ``b >= 0`` the reverse; the near root is positive only when ``c > 0``
+    (origin outside). So: ``q / a`` if ``b < 0`` and ``c <= 0``, else ``c / q``
+    (negative or zero when the sphere is behind: the caller's ``t > 0``
+    drops it). Returns ``(t, disc >= 0)``.
     """
     if shared:
         ocx, ocy, ocz = row[0], row[1], row[2]
     else:
         ocx, ocy, ocz = r.ox - row[0], r.oy - row[1], r.oz - row[2]
     r2 = row[3]
-    a = r.dx * r.dx + r.dy * r.dy + r.dz * r.dz
     b = ocx * r.dx + ocy * r.dy + ocz * r.dz
-    k = b / a
+    k = b * r.inv_dd
     px, py, pz = ocx - k * r.dx, ocy - k * r.dy, ocz - k * r.dz
     h = r2 - (px * px + py * py + pz * pz)
-    disc = a * h
     c = b * k - h
-    q = -(b + jnp.where(b >= 0, 1.0, -1.0) * jnp.sqrt(jnp.maximum(disc, 0.0)))
-    t0 = c / jnp.where(q == 0, 1.0, q)
-    t1 = q / a
-    lo, hi = jnp.minimum(t0, t1), jnp.maximum(t0, t1)
-    lo = jnp.where(q == 0, 0.0, lo)  # origin on the sphere, ray tangent: only t = 0
-    t = jnp.where(lo > 0, lo, hi)
-    return t, disc >= 0
+    a = r.dx * r.dx + r.dy * r.dy + r.dz * r.dz
+    q = -(b + jnp.where(b >= 0, 1.0, -1.0) * jnp.sqrt(jnp.maximum(a * h, 0.0)))  # sqrt(disc)
+    far_ahead = (b < 0) & (c <= 0)  # inside, or on, the sphere with its centre ahead
+    t = jnp.where(far_ahead, q * r.inv_dd, c / jnp.where(q == 0, 1.0, q))
+    return t, h >= 0
 
 
 # --------------------------------------------------------------------------
@@ -309,13 +323,15 @@ def _sphere_test(row, r: _Rays, shared: bool):
 
 
 def _groups(count: int, group: int) -> tuple[int, int]:
-    """``(group size, number of groups)`` leaving at least two loop trips when possible.
+    """``(group size, number of groups)``: at most ``group`` per step, balanced, two trips or more.
 
     XLA inlines a one-trip loop, which puts every primitive into one fusion:
-    the slow case this layout exists to avoid.
+    the slow case this layout exists to avoid. Groups are balanced: 31
+    triangles at most 10 a step are 4 steps of 8 (one padded), not 4 steps of
+    10 (nine padded).
     """
-    group = max(1, min(group, math.ceil(count / 2)))
-    return group, math.ceil(count / group)
+    n_groups = max(2, math.ceil(count / max(1, group))) if count > 1 else 1
+    return math.ceil(count / n_groups), n_groups
 
 
 def _pad(table: Array, n: int) -> Array:
@@ -374,7 +390,7 @@ class FastIntersector:
 
     name = "fast"
 
-    def __init__(self, method: str = "moller-trumbore", *, group: int = 8, sphere_group: int = 4, pack: bool = True):
+    def __init__(self, method: str = "moller-trumbore", *, group: int = 10, sphere_group: int = 4, pack: bool = True):
         if method not in _TESTS:
             raise ValueError(f"method: unknown triangle method {method!r}; use one of {', '.join(_TESTS)}")
         self.method = method
@@ -393,6 +409,7 @@ class FastIntersector:
         if scene.has_spheres:  # static: a scene without spheres traces no sphere code
             table = _sphere_table(scene.spheres, origin)
             passes.append(("sphere_test", _sphere_test, table, scene.triangles.count, self.sphere_group))
+            r = r._replace(inv_dd=1.0 / (r.dx * r.dx + r.dy * r.dy + r.dz * r.dz))
         return passes, r, shared
 
     def closest(self, scene, o: Array, d: Array) -> geometry.Hit:
