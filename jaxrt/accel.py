@@ -11,20 +11,24 @@ behind every choice. In short:
   one best value per ray as the loop carry. No ``(rays, primitives)`` array
   ever exists.
 * **A few primitives unrolled per step, never all of them.** XLA fuses each
-  step into one pass over the rays. A Python loop over every triangle (one big
-  fusion) or ``unroll=`` makes XLA re-evaluate shared sub-expressions once per
-  use, which was 10-100x slower; a loop over small groups lets it store each
-  group's result once. A one-trip loop is inlined by XLA, so the group size is
-  chosen to leave several trips.
+  step into one pass over the rays. All primitives in one fusion (a Python
+  loop over every triangle, or a one-trip loop, which XLA inlines) makes XLA
+  re-evaluate shared sub-expressions for every use: 75-90x slower for the
+  Cornell box. Steps of at most ``group`` primitives, at least two steps.
 * **One carried value per ray.** The closest hit keeps ``t`` and the
-  primitive id in one int32 (see :func:`_pack`): every extra carried array is
-  another full pass over memory per step.
-* **Per-triangle work is done once per triangle, per-ray work once per ray.**
+  primitive id in one int32 (see :func:`_pack`); carrying them as two arrays
+  made the closest-hit loop 2.4x slower.
+* **Per-triangle work once per triangle, per-ray work once per ray.**
   Everything that does not depend on the ray (the inverse matrix of the
   inverse method, the rays' shared origin when there is one) is folded into a
-  handful of scalars per triangle before the loop.
-* **Structure of arrays.** Directions travel as separate ``x, y, z`` arrays so
-  every operation is a contiguous, vectorisable stream.
+  handful of scalars per triangle before the loop. Camera rays share the
+  camera's origin and shading traces shadow rays from the light, so both
+  loops of a frame run the shared-origin test: three dot products and one
+  division per ray and triangle, for either method.
+* **Structure of arrays, and no expensive op with several users.**
+  Directions travel as separate ``x, y, z`` arrays; a division or square
+  root used more than once makes XLA:CPU store it as an array of its own
+  (one more pass), so the tests are arranged to avoid that.
 """
 
 from __future__ import annotations
@@ -70,7 +74,8 @@ def _pack(t: Array, prim, mask: int) -> Array:
 def _unpack(best: Array, mask: int) -> geometry.Hit:
     miss = best >= _INF_BITS
     t = jax.lax.bitcast_convert_type(best & ~mask, jnp.float32)
-    return geometry.Hit(jnp.where(miss, jnp.inf, t), jnp.where(miss, -1, best & mask).astype(jnp.int32))
+    prim = jnp.where(miss, -1, best & mask).astype(jnp.int32)
+    return geometry.Hit(jnp.where(miss, jnp.inf, t), prim)
 
 
 # --------------------------------------------------------------------------
@@ -248,7 +253,9 @@ def _mt_test(row, r: _Rays, shared: bool):
     if shared:
         det = _dot(row[0:3], r.dx, r.dy, r.dz)
         inv = 1.0 / det
-        return row[9] * inv, _inside(_dot(row[3:6], r.dx, r.dy, r.dz) * inv, _dot(row[6:9], r.dx, r.dy, r.dz) * inv)
+        u = _dot(row[3:6], r.dx, r.dy, r.dz) * inv
+        v = _dot(row[6:9], r.dx, r.dy, r.dz) * inv
+        return row[9] * inv, _inside(u, v)
     v0, e1, e2 = row[0:3], row[3:6], row[6:9]
     sx, sy, sz = r.ox - v0[0], r.oy - v0[1], r.oz - v0[2]
     # p = d x e2, det = e1 . p
@@ -341,7 +348,8 @@ def _pad(table: Array, n: int) -> Array:
     return table if extra == 0 else jnp.concatenate([table, jnp.repeat(table[-1:], extra, axis=0)])
 
 
-def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, shared: bool, carry, update):
+def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, shared: bool,
+          carry, update):
     """Fold ``update(carry, t, hit, prim)`` over every row of ``table``, ``group`` rows per step."""
     count = table.shape[0]
     group, n_groups = _groups(count, group)
@@ -390,9 +398,12 @@ class FastIntersector:
 
     name = "fast"
 
-    def __init__(self, method: str = "moller-trumbore", *, group: int = 10, sphere_group: int = 4, pack: bool = True):
+    def __init__(self, method: str = "moller-trumbore", *, group: int = 10, sphere_group: int = 4,
+                 pack: bool = True):
         if method not in _TESTS:
-            raise ValueError(f"method: unknown triangle method {method!r}; use one of {', '.join(_TESTS)}")
+            raise ValueError(
+                f"method: unknown triangle method {method!r}; use one of {', '.join(_TESTS)}"
+            )
         self.method = method
         self.group = group
         self.sphere_group = sphere_group
@@ -408,7 +419,8 @@ class FastIntersector:
             passes.append(("triangle_test", _TESTS[self.method], table, 0, self.group))
         if scene.has_spheres:  # static: a scene without spheres traces no sphere code
             table = _sphere_table(scene.spheres, origin)
-            passes.append(("sphere_test", _sphere_test, table, scene.triangles.count, self.sphere_group))
+            first = scene.triangles.count
+            passes.append(("sphere_test", _sphere_test, table, first, self.sphere_group))
             r = r._replace(inv_dd=1.0 / (r.dx * r.dx + r.dy * r.dy + r.dz * r.dz))
         return passes, r, shared
 
@@ -429,7 +441,8 @@ class FastIntersector:
                 closer = hit & (t < best[0])  # strict: a tie keeps the lower id, like argmin
                 return jnp.where(closer, t, best[0]), jnp.where(closer, prim, best[1])
 
-            carry = (jnp.full(d.shape[:1], jnp.inf, jnp.float32), jnp.full(d.shape[:1], -1, jnp.int32))
+            n = d.shape[0]
+            carry = (jnp.full(n, jnp.inf, jnp.float32), jnp.full(n, -1, jnp.int32))
         for scope, test, table, first, group in passes:
             with jax.named_scope(scope):
                 carry = _loop(test, table, first, group, r, shared, carry, update)
