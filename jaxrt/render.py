@@ -53,8 +53,9 @@ class Settings:
         while the ray tree fits) or ``"stochastic"`` (one branch drawn by
         weight, unbiased, ``spp`` paths per pixel).
       slots, spp: see ``branching``.
-      compact: trace only live rays after the first bounce, in batches of
-        this fraction of the slots (0 traces every slot every bounce).
+      compact: after the first bounce trace only paths with a live ray, in
+        batches of this many paths, each batch looping until its own rays
+        end (0 traces every slot of every path at every bounce).
       early_exit: stop a chunk's bounce loop once all its rays have ended
         (``False`` runs all ``max_bounces`` iterations, which reverse-mode
         differentiation needs).
@@ -71,7 +72,7 @@ class Settings:
     branching: str = "tree"
     slots: int = 8
     spp: int = 1
-    compact: float = 0.25
+    compact: int = 64
     early_exit: bool = True
 
     def __post_init__(self):
@@ -82,12 +83,15 @@ class Settings:
             value = getattr(self, name)
             if value not in allowed:
                 raise SceneError(f"{name}: unknown {name} {value!r}; use one of {', '.join(allowed)}")
-        ints = (("chunk_size", 1, 1 << 22), ("max_bounces", 0, 1000), ("slots", 1, 256), ("spp", 1, MAX_SPP))
+        ints = (
+            ("chunk_size", 1, 1 << 22), ("max_bounces", 0, 1000), ("slots", 1, 256), ("spp", 1, MAX_SPP),
+            ("compact", 0, 1 << 22),
+        )
         for name, lo, hi in ints:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise SceneError(f"{name}: {value!r} is out of range; use a whole number in {lo}..{hi}")
-        for name, lo, hi in (("min_weight", 0.0, 1.0), ("compact", 0.0, 1.0)):
+        for name, lo, hi in (("min_weight", 0.0, 1.0),):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not lo <= value <= hi:
                 raise SceneError(f"{name}: {value!r} is out of range; use a number in [{lo}, {hi}]")

@@ -102,8 +102,8 @@ def test_smoked_glass_loses_five_percent_on_entering():
 @pytest.mark.parametrize("name", ["fig16", "fig29"])
 def test_compaction_and_early_exit_do_not_change_the_image(name):
     scene, camera, s = preset(name)
-    reference = np.asarray(render(scene, camera, s.replace(compact=0.0, early_exit=False)))
-    for changes in (dict(compact=0.25), dict(compact=0.01), dict(early_exit=True, compact=0.0)):
+    reference = np.asarray(render(scene, camera, s.replace(compact=0, early_exit=False)))
+    for changes in (dict(compact=256), dict(compact=7), dict(early_exit=True, compact=0)):
         image = np.asarray(render(scene, camera, s.replace(**changes)))
         # The same arithmetic per ray in different batch shapes: XLA may
         # contract a multiply-add differently, so allow a few float32 ulps.

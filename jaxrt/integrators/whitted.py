@@ -25,9 +25,10 @@ the estimate is unbiased, and averages ``spp`` such paths.
 Children lighter than ``min_weight`` are not spawned (§12.3). A path still
 alive after ``max_bounces`` bounces returns the void colour, as the report
 returns its default value. Each chunk's loop stops as soon as all its slots
-have ended, and only live slots are traced: they are compacted into batches
-of static size (``settings.compact``), with as many batches as needed, so
-dead rays cost almost nothing and no live ray is ever dropped.
+have ended, and only live paths are traced after the first bounce: they are
+gathered into batches of static size (``settings.compact`` paths), as many
+batches as needed, each looping until its own rays end, so dead rays cost
+almost nothing and no live ray is ever dropped.
 """
 
 from __future__ import annotations
@@ -145,30 +146,27 @@ def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
     )
 
 
-def _shade_compacted(scene, p: Paths, settings, intersector, seed=0, depth=0):
-    """``_shade`` on the live slots only, in batches of static size; exact for any count."""
+def _shade_live(scene, p: Paths, settings, intersector, seed, depth, capacity: int):
+    """``_shade`` on the live slots of ``p`` only, ``capacity`` at a time (as many
+    passes as needed, so none is dropped); dead slots get zero contribution
+    and no children."""
     M = p.alive.shape[0]
-    B = min(M, max(settings.compact, 1))
     order = jnp.nonzero(p.alive, size=M, fill_value=M)[0]  # live slots first
-    live = jnp.sum(p.alive)
     contribution = jnp.zeros((M, 3), jnp.float32)
-    children = Children(
-        jnp.zeros((M, 2, 3)), jnp.zeros((M, 2, 3)), jnp.zeros((M, 2)), jnp.zeros((M, 2), bool)
-    )
+    children = Children(jnp.zeros((M, 2, 3)), jnp.zeros((M, 2, 3)), jnp.zeros((M, 2)), jnp.zeros((M, 2), bool))
 
-    def batch(k, acc):
+    def one_pass(k, acc):
         contribution, children = acc
-        idx = jax.lax.dynamic_slice_in_dim(order, k * B, B)
-        take = jnp.minimum(idx, M - 1)
-        sub = jax.tree.map(lambda a: a[take], p)
+        idx = jax.lax.dynamic_slice_in_dim(order, k * capacity, capacity)
+        sub = jax.tree.map(lambda a: a[jnp.minimum(idx, M - 1)], p)
         sub = sub._replace(alive=sub.alive & (idx < M))
         c, ch = _shade(scene, sub, settings, intersector, seed, depth)
         contribution = contribution.at[idx].set(c, mode="drop")
         children = jax.tree.map(lambda full, part: full.at[idx].set(part, mode="drop"), children, ch)
         return contribution, children
 
-    n_batches = (live + B - 1) // B
-    return jax.lax.fori_loop(0, n_batches, batch, (contribution, children))
+    passes = (jnp.sum(p.alive) + capacity - 1) // capacity
+    return jax.lax.fori_loop(0, passes, one_pass, (contribution, children))
 
 
 def _select(children: Children, stream, min_weight, n_rows: int, slots: int, u=None) -> Paths:
@@ -212,6 +210,41 @@ def _single_child(children: Children) -> Children:
     return one._replace(weight=children.weight.sum(1, keepdims=True))
 
 
+def _bounces(scene, paths: Paths, settings, intersector, seed, rows: Array, k: int, select):
+    """Depths 1..max_bounces for ``R = rows.shape[0]`` path rows of ``k`` slots each.
+
+    ``paths`` holds ``R * k`` rays (row-major), ``rows (R,)`` the path-row ids
+    that key the random branch choices. Stops when every slot has ended.
+    Returns ``(accum (R, 3), segments (R,), depth (R,))``, the void already
+    added for slots still alive after the last bounce.
+    """
+    R = rows.shape[0]
+
+    def body(carry):
+        depth, paths, accum, segments, depth_reached = carry
+        live = paths.alive.reshape(R, k)
+        segments = segments + live.sum(1).astype(jnp.int32)
+        depth_reached = jnp.where(live.any(1), depth, depth_reached)
+        if k > 1:  # most slots of a path are empty: trace the live ones only
+            contribution, ch = _shade_live(scene, paths, settings, intersector, seed, depth, max(R, 1))
+        else:
+            contribution, ch = _shade(scene, paths, settings, intersector, seed, depth)
+        accum = accum + contribution.reshape(R, k, 3).sum(1)
+        return depth + 1, select(ch, depth, rows, paths.stream.reshape(R, k)[:, 0]), accum, segments, depth_reached
+
+    def cond(carry):
+        return (carry[0] <= settings.max_bounces) & jnp.any(carry[1].alive)
+
+    carry = (jnp.int32(1), paths, jnp.zeros((R, 3)), jnp.zeros((R,), jnp.int32), jnp.zeros((R,), jnp.int32))
+    if settings.early_exit:
+        carry = jax.lax.while_loop(cond, body, carry)
+    else:  # a fixed number of iterations: differentiable in reverse mode
+        carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: body(c), carry)
+    _, paths, accum, segments, depth_reached = carry
+    leftover = jnp.where(paths.alive, paths.weight, 0.0).reshape(R, k).sum(1)  # past max_bounces: void
+    return accum + leftover[:, None] * scene.void, segments, depth_reached
+
+
 def radiance(
     scene, o: Array, d: Array, settings, intersector, pixel: Array, seed, return_stats=False, sample_base=0
 ):
@@ -219,6 +252,13 @@ def radiance(
 
     Random streams are keyed by pixel and sample; samples of this call are
     numbered from ``sample_base * spp`` (anti-aliasing passes its sample index).
+
+    Depth 0 is traced for every path at once. From the first bounce on, only
+    paths with a live slot are traced (most camera rays end on a diffuse
+    surface): they are gathered in batches of ``settings.compact`` paths, and
+    each batch loops over depth until its own rays have ended, so a batch of
+    short paths stops early and dead paths cost nothing. Every path is
+    computed the same way in any batch, so the image does not depend on it.
     """
     N = d.shape[0]
     splits = scene.materials.has("glass_fresnel")
@@ -235,51 +275,54 @@ def radiance(
         jnp.ones((N * S,), bool), stream,
     )
     n_paths = N * S  # tree mode: pixels; stochastic: pixel samples
-    draw = lambda depth: sampling.uniform(seed, pix, sample, depth, sampling.STREAM_BRANCH)  # noqa: E731
 
-    def children_to_paths(ch, depth):
+    def select(ch, depth, rows, row_stream):
+        """Children of ``len(rows)`` path rows -> their next slots."""
+        n_rows = rows.shape[0]
         if not splits:
-            return _select(_single_child(ch), stream, settings.min_weight, n_paths, 1)
+            return _select(_single_child(ch), row_stream, settings.min_weight, n_rows, 1)
         if stochastic:
-            return _select(ch, stream, settings.min_weight, n_paths, 1, draw(depth))
-        return _select(ch, stream, settings.min_weight, n_paths, K)
+            u = sampling.uniform(seed, pix[rows], sample[rows], depth, sampling.STREAM_BRANCH)
+            return _select(ch, row_stream, settings.min_weight, n_rows, 1, u)
+        return _select(ch, row_stream, settings.min_weight, n_rows, K)
 
-    # Depth 0: every camera ray is live, so no compaction.
+    # Depth 0: every camera ray is live.
     contribution, ch = _shade(scene, start, settings, intersector, seed, 0)
-    accum = contribution.reshape(n_paths, 1, 3).sum(1)
-    paths = children_to_paths(ch, 0) if settings.max_bounces > 0 else None
+    accum = contribution
     segments = jnp.ones((n_paths,), jnp.int32)
     depth_reached = jnp.zeros((n_paths,), jnp.int32)
-    k = K  # live slots per path from the first bounce on
-    if paths is None:  # max_bounces == 0: a continuing ray ends in the void
-        leftover = ch.weight.sum(1)
-        accum = accum + leftover[:, None] * scene.void
+    if settings.max_bounces == 0:  # a continuing ray ends in the void
+        accum = accum + ch.weight.sum(1)[:, None] * scene.void
     else:
-        shade = _shade_compacted if settings.compact else _shade
+        all_rows = jnp.arange(n_paths)
+        paths = select(ch, 0, all_rows, stream)  # (n_paths * K,) slots
+        if not settings.compact:  # every path, every bounce
+            a, sg, dp = _bounces(scene, paths, settings, intersector, seed, all_rows, K, select)
+            accum, segments, depth_reached = accum + a, segments + sg, jnp.maximum(depth_reached, dp)
+        else:
+            B = min(settings.compact, n_paths)
+            live = paths.alive.reshape(n_paths, K).any(1)
+            order = jnp.nonzero(live, size=n_paths, fill_value=n_paths)[0]  # live paths first
+            per_row = jax.tree.map(lambda x: x.reshape((n_paths, K) + x.shape[1:]), paths)
 
-        def body(carry):
-            depth, paths, accum, segments, depth_reached = carry
-            live = paths.alive.reshape(n_paths, k)
-            segments = segments + live.sum(1).astype(jnp.int32)
-            depth_reached = jnp.where(live.any(1), depth, depth_reached)
-            contribution, ch = shade(scene, paths, settings, intersector, seed, depth)
-            accum = accum + contribution.reshape(n_paths, k, 3).sum(1)
-            paths = children_to_paths(ch, depth)
-            return depth + 1, paths, accum, segments, depth_reached
+            def batch(b, carry):
+                accum, segments, depth_reached = carry
+                rows = jax.lax.dynamic_slice_in_dim(order, b * B, B)
+                valid = rows < n_paths
+                r = jnp.minimum(rows, n_paths - 1)
+                sub = jax.tree.map(lambda x: x[r].reshape((B * K,) + x.shape[2:]), per_row)
+                sub = sub._replace(alive=sub.alive & jnp.repeat(valid, K))
+                a, sg, dp = _bounces(scene, sub, settings, intersector, seed, r, K, select)
+                return (
+                    accum.at[rows].add(a, mode="drop"),
+                    segments.at[rows].add(sg, mode="drop"),
+                    depth_reached.at[rows].max(dp, mode="drop"),
+                )
 
-        def cond(carry):
-            depth, paths = carry[0], carry[1]
-            return (depth <= settings.max_bounces) & jnp.any(paths.alive)
-
-        carry = (jnp.int32(1), paths, accum, segments, depth_reached)
-        if settings.early_exit:
-            carry = jax.lax.while_loop(cond, body, carry)
-        else:  # a scan of fixed length: differentiable in reverse mode
-            carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: body(c), carry)
-        _, paths, accum, segments, depth_reached = carry
-        # Rays still alive past max_bounces return the void colour.
-        leftover = jnp.where(paths.alive, paths.weight, 0.0).reshape(n_paths, k).sum(1)
-        accum = accum + leftover[:, None] * scene.void
+            n_batches = (jnp.sum(live) + B - 1) // B
+            accum, segments, depth_reached = jax.lax.fori_loop(
+                0, n_batches, batch, (accum, segments, depth_reached)
+            )
 
     colour = accum.reshape(N, S, 3).mean(1)
     if return_stats:
