@@ -3,6 +3,7 @@
     jaxrt scenes
     jaxrt render --scene NAME --width W --height H --out FILE
                  [--method inverse|moller-trumbore] [--seed N]
+                 [--aa none|uniform|jittered:N|adaptive:D]
 
 Bad arguments give one line naming the problem and the fix, exit status 2,
 and no traceback. Flag names are stable: scripts and course material use them.
@@ -63,6 +64,16 @@ def _fraction(name):
     return parse
 
 
+def _aa_spec(text):
+    from .antialias import parse_aa
+    from .scene import SceneError
+
+    try:
+        return parse_aa(text)
+    except SceneError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("aa: ")) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxrt", description="A functional raytracer in JAX.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
@@ -90,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the report's formulas, or Lambert and exact Fresnel")
     r.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
                    help="light grid on the scene's area light (scenes with a ceiling opening)")
+    r.add_argument("--aa", type=_aa_spec, default=None, metavar="none|uniform|jittered:N|adaptive:D",
+                   help="anti-alias edge pixels (report §9): 8 border rays, N jittered rays, or adaptive "
+                        "subdivision to depth D; append :all for every pixel; default from the scene")
     r.add_argument("--devices", type=_positive_int("--devices"), default=None,
                    help="split the frame over N devices (on the CPU: N host devices); same image for any N")
     r.add_argument("--tile-size", type=_positive_int("--tile-size"), default=1 << 18,
@@ -131,7 +145,7 @@ def _render(args) -> int:
     if args.lights:
         preset = _with_lights(preset, args.lights)
     settings = preset.settings
-    names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model")
+    names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model", "aa")
     changes = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     settings = settings.replace(**changes)
     import jax

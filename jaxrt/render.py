@@ -17,7 +17,9 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
+from . import antialias
 from ._types import Array, Image
+from .antialias import AntiAliasing, parse_aa
 from .camera import Camera, primary_rays
 from .integrators import report, whitted
 from .lights import RandomContext
@@ -59,6 +61,9 @@ class Settings:
       early_exit: stop a chunk's bounce loop once all its rays have ended
         (``False`` runs all ``max_bounces`` iterations, which reverse-mode
         differentiation needs).
+      aa: anti-aliasing of edge pixels (§9), an :class:`AntiAliasing` or its
+        text form: ``"none"``, ``"uniform"``, ``"jittered:16"``,
+        ``"adaptive:3"`` (``":all"`` appended: every pixel).
     """
 
     shading: str = "direct"
@@ -74,8 +79,10 @@ class Settings:
     spp: int = 1
     compact: int = 64
     early_exit: bool = True
+    aa: AntiAliasing | str = AntiAliasing()
 
     def __post_init__(self):
+        object.__setattr__(self, "aa", parse_aa(self.aa))  # one hashable form for the cache key
         for name, allowed in (
             ("shading", SHADINGS), ("method", METHODS), ("kernel", KERNELS), ("model", MODELS),
             ("branching", BRANCHINGS),
@@ -152,8 +159,32 @@ def render_image(scene: Scene, camera: Camera, settings: Settings = Settings(), 
     """
     n = camera.width * camera.height
     seed = jnp.asarray(seed, jnp.uint32)
+    if settings.aa.enabled:
+        return render_antialiased(scene, camera, settings, seed)
     out = _chunked(lambda ids: render_pixels(scene, camera, settings, ids, seed), n, settings.chunk_size)
     return out.reshape(camera.height, camera.width, 3)
+
+
+def render_antialiased(scene: Scene, camera: Camera, settings: Settings, seed=0, *, return_stats=False):
+    """Frame, edge mask and supersampling (§9, ``settings.aa``) as one pure function.
+
+    The frame is rendered without anti-aliasing, then
+    :func:`jaxrt.antialias.supersample` traces new rays in the pixels its mask
+    selects. ``return_stats`` adds :class:`jaxrt.antialias.Stats` (pixels
+    selected, new rays).
+    """
+    plain = settings.replace(aa=AntiAliasing())
+    seed = jnp.asarray(seed, jnp.uint32)
+    frame = render_image(scene, camera, plain, seed)
+    trace = _tracer(scene, camera, plain, seed)
+    return antialias.supersample(
+        frame, settings.aa, trace, seed, chunk_size=settings.chunk_size, return_stats=return_stats
+    )
+
+
+def _tracer(scene, camera, settings, seed):
+    """``render_points`` as the ``trace(px, py, pixel, sample)`` that :mod:`jaxrt.antialias` takes."""
+    return lambda px, py, pixel, sample: render_points(scene, camera, settings, px, py, pixel, seed, sample)
 
 
 #: ``render_image`` compiled; one executable per (settings, image size, scene shapes).
@@ -206,6 +237,10 @@ def render_tiles(
     import numpy as np
     from tqdm.auto import tqdm
 
+    if settings.aa.enabled:  # the frame tile by tile, then its edge pixels batch by batch
+        plain = settings.replace(aa=AntiAliasing())
+        frame = render_tiles(scene, camera, plain, tile_size=tile_size, progress=progress, seed=seed, devices=devices)
+        return _antialias_tiles(scene, camera, settings, frame, seed, devices, progress)
     devices = list(devices) if devices else jax.devices()[:1]
     n = camera.width * camera.height
     tile_size = min(tile_size, n)
@@ -244,3 +279,63 @@ def render_tiles(
         raise RenderInterrupted(out[:n].reshape(*shape, 3), done[:n].reshape(shape)) from None
     bar.close()
     return out[:n].reshape(camera.height, camera.width, 3)
+
+
+_select_pixels = jax.jit(antialias.select_pixels, static_argnames="spec")
+
+
+@jax.jit(static_argnames="settings")
+def _supersample_tile(scene, camera, settings, ids, own, seed):
+    n = camera.width * camera.height
+    seed = jnp.asarray(seed, jnp.uint32)
+    trace = _tracer(scene, camera, settings.replace(aa=AntiAliasing()), seed)
+    return antialias.supersample_pixels(
+        settings.aa, trace, jnp.minimum(ids, n - 1), own, camera.width, seed, settings.chunk_size, ids < n
+    )[0]
+
+
+def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
+    """``render_tiles``' anti-aliasing: the selected pixels in batches dealt round-robin to ``devices``.
+
+    The report's list of anti-aliasing jobs (§12.2-12.3). Every batch has
+    :func:`jaxrt.antialias.batch_pixels` pixels and runs one executable, the
+    batch :func:`render_antialiased` runs, so the image is the same for any
+    device count.
+    """
+    from collections import deque
+
+    import numpy as np
+    from tqdm.auto import tqdm
+
+    devices = list(devices) if devices else jax.devices()[:1]
+    n = camera.width * camera.height
+    flat = np.array(frame, np.float32).reshape(n, 3)
+    ids = np.flatnonzero(np.asarray(_select_pixels(jnp.asarray(frame), settings.aa))).astype(np.int32)
+    P = min(antialias.batch_pixels(settings.aa, settings.chunk_size), n)
+    padded = np.full(-(-ids.size // P) * P, n, np.int32)  # id n: padding, dropped
+    padded[: ids.size] = ids
+    placed = {d: jax.device_put((scene, camera), d) for d in devices}
+    pending: deque = deque()
+    n_batches = padded.size // P
+    bar = tqdm(total=ids.size, unit="px", unit_scale=True, desc="anti-alias",
+               disable=not (n_batches > 4 if progress is None else progress))
+
+    def collect():
+        k, result = pending.popleft()
+        batch = padded[k * P : (k + 1) * P]
+        keep = batch < n
+        flat[batch[keep]] = np.asarray(result)[keep]
+        bar.update(int(keep.sum()))
+
+    for k in range(n_batches):
+        device = devices[k % len(devices)]
+        sc, cam = placed[device]
+        batch = padded[k * P : (k + 1) * P]
+        own = flat[np.minimum(batch, n - 1)]
+        pending.append((k, _supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)))
+        while len(pending) > 2 * len(devices):  # bounded work in flight
+            collect()
+    while pending:
+        collect()
+    bar.close()
+    return flat.reshape(camera.height, camera.width, 3)

@@ -288,6 +288,37 @@ def _fig17_smoked(c):
     return scene, c, SPECULAR
 
 
+#: The zoomed-in mirror view of figs. 22-25 ("a zoom on the mirror after a few
+#: forward camera translations and a rotation"): forward 1.2, then turned left
+#: 0.25 rad, so the mirror tall block, with the glass block and the floor
+#: sphere reflected in it, fills the middle of the frame.
+MIRROR_FORWARD = 1.2
+MIRROR_TURN = -0.25
+
+
+def _fig17_scene():
+    return cornell_scene(spheres=True, materials={"short block": GLASS, "tall block": MIRROR, "wall sphere": MIRROR})
+
+
+def _mirror_view(c):
+    return cam.rotate_yaw(cam.move(c, forward=MIRROR_FORWARD), MIRROR_TURN)
+
+
+for _name, _aa, _what in (
+    ("fig22", "none", "anti-aliasing off"),
+    ("fig23", "uniform", "uniform 8x anti-aliasing of edge pixels"),
+    ("fig24", "jittered:8", "jittered 8x (2 x 4 grid) anti-aliasing of edge pixels"),
+    ("fig25", "jittered:16", "jittered 16x (4 x 4 grid) anti-aliasing of edge pixels"),
+):
+    _figure(_name, f"fig17 zoomed in on the mirror, {_what} (report 9.4)")(
+        lambda c, aa=_aa: (_fig17_scene(), _mirror_view(c), SPECULAR.replace(aa=aa))
+    )
+_figure("fig27", "the whole fig17 scene, anti-aliasing off (report 9.4)")(lambda c: (_fig17_scene(), c, SPECULAR))
+_figure("fig28", "the whole fig17 scene, jittered 16x anti-aliasing of edge pixels (report 9.4)")(
+    lambda c: (_fig17_scene(), c, SPECULAR.replace(aa="jittered:16"))
+)
+
+
 @_figure("fig29", "glass refraction and reflection, semi-specular, 20 bounces, new colours (report 10)")
 def _fig29(c):
     semi = make_material("semi_specular", FIG29_COLOURS["blue"], reflectance=0.8)

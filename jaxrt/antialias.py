@@ -1,0 +1,522 @@
+"""Anti-aliasing as a post-process on edge pixels (report §9).
+
+The report renders the frame, finds the pixels that sit on an edge, and
+traces more rays inside those pixels only. The steps, each a pure function:
+
+1. :func:`grayscale`, eq. 10: the CCIR 601 luma weights ``(0.2989, 0.5870,
+   0.1140)``.
+2. :func:`sobel`, eq. 11: ``|Gy| + |Gx|`` over each pixel's 3x3 neighbourhood.
+3. :func:`edge_mask`: the pixels whose Sobel value exceeds the threshold
+   (0.5), fig. 19; :func:`edge_image` makes it a picture.
+4. :func:`supersample`: new rays inside the selected pixels, by one of the
+   patterns below, averaged with the pixel's own ray.
+
+Patterns (:class:`AntiAliasing` names them; ``str(spec)`` is the text form
+the CLI's ``--aa`` takes):
+
+* ``uniform`` (§9.2, fig. 20): 8 rays on the pixel's border, at its corners
+  and edge midpoints; with the pixel's own ray each weighs 1/9.
+* ``jittered:N`` (§9.3, fig. 21): the pixel cut into a ``rows x cols`` grid
+  of ``N`` cells, one ray at a random point of each cell, each weighing
+  ``1 / (N + 1)`` with the pixel's own ray. The grid is ``cols`` = the
+  smallest divisor of ``N`` that is at least ``sqrt(N)``, so ``16`` is 4x4,
+  ``64`` 8x8, and the two non-square counts of the report are ``2`` = two
+  cells side by side (1 row, 2 columns) and ``8`` = 2 rows of 4 columns.
+  Wider-than-tall cells suit the box's many vertical edges.
+* ``adaptive:D`` (the method §9.4 describes but the report did not build):
+  rays at the pixel's corners; a cell whose corner intensities differ by more
+  than ``contrast`` is cut into 4 and each quarter is treated the same way,
+  down to ``D`` levels. A cell's value is the mean of its corners, or of its
+  quarters' values if it was cut. Points are on a ``(2^D + 1)^2`` lattice per
+  pixel, so a corner shared by neighbouring cells is traced once; the
+  pixel's own ray is the lattice centre and joins the first decision. At
+  most ``(2^D + 1)^2 - 1`` new rays per pixel: 8 for D = 1 (the uniform
+  points), 24 for D = 2, 80 for D = 3, 288 for D = 4.
+* a ``:all`` suffix (``jittered:1024:all``) skips the edge mask and
+  supersamples every pixel (the reference the benchmark compares against).
+
+Which intensities the threshold applies to. Eq. 10 speaks of a 0..255
+grayscale but §9.1 thresholds eq. 11 at 0.5. On a 0..255 scale a 0.5
+threshold selects any change at all (one 8-bit step across a vertical edge
+gives a Sobel value of 4, and smooth shading changes by about a step per
+pixel), so most of a lit frame would count as edges and anti-aliasing would
+cost several full frames, against §9.1's reason for the mask. jaxrt reads
+the threshold on intensities in ``[0, 1]``: the linear frame (what the
+renderer stores, as the report's matrix does) clipped to ``[0, 1]`` (what
+its screen shows). A step of ``h`` across a straight edge gives ``4 h``, so
+0.5 selects steps brighter than 1/8 of full scale.
+
+Work on the selected pixels is bounded: the flat indices of the selected
+pixels are listed in front of a frame-sized array (``jnp.nonzero`` with a
+static size), and a loop takes them in batches of a static size (``P``
+pixels, about ``chunk_size`` rays), as many batches as there are selected
+pixels; the rest of the frame is never traced again and no selected pixel is
+dropped, whatever their number. Random positions come from the counter hash
+of :mod:`jaxrt.sampling` keyed by ``(seed, pixel, sample)``, so the image
+does not depend on the batch size, the chunk size or the device count.
+
+This module does not trace rays itself: :func:`supersample` takes a
+``trace(px, py, pixel, sample) -> (N, 3)`` function (``jaxrt.render``
+passes :func:`jaxrt.render.render_points`), so it sits below the renderer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import sampling
+from ._types import Array, Image
+from .scene import SceneError
+
+#: Eq. 10: CCIR 601 luma weights of R, G, B.
+CCIR_601 = (0.2989, 0.5870, 0.1140)
+#: §9.1's Sobel threshold, on intensities in [0, 1] (see the module docstring).
+EDGE_THRESHOLD = 0.5
+#: Adaptive sampling: corner intensities differing by more than this cut a cell.
+#: 1/16 of full scale, half the smallest step the Sobel threshold selects.
+ADAPTIVE_CONTRAST = 1.0 / 16.0
+SCHEMES = ("none", "uniform", "jittered", "adaptive")
+MAX_JITTERED = 4096
+MAX_DEPTH = 4
+
+#: ``trace(px, py, pixel, sample) -> (N, 3)``: colours of camera rays through
+#: continuous image positions ``px, py (N,)`` of pixels ``pixel (N,)``, with
+#: random streams keyed by ``sample (N,)`` (see :func:`jaxrt.render.render_points`).
+Tracer = Callable[[Array, Array, Array, Array], Array]
+
+
+# --------------------------------------------------------------------------
+# The scheme, a static setting
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AntiAliasing:
+    """Which anti-aliasing to apply: static and hashable (a :class:`jaxrt.Settings` field).
+
+    Attributes:
+      scheme: ``"none"``, ``"uniform"``, ``"jittered"`` or ``"adaptive"``.
+      samples: jittered: rays per pixel ``N`` (the cells of the grid).
+      depth: adaptive: the largest number of subdivisions ``D``.
+      edges_only: supersample only the pixels of :func:`edge_mask`
+        (``False``: every pixel, the ``:all`` suffix).
+      threshold: the Sobel threshold of eq. 11 on ``[0, 1]`` intensities.
+      contrast: adaptive: the corner-intensity difference that cuts a cell.
+    """
+
+    scheme: str = "none"
+    samples: int = 0
+    depth: int = 0
+    edges_only: bool = True
+    threshold: float = EDGE_THRESHOLD
+    contrast: float = ADAPTIVE_CONTRAST
+
+    def __post_init__(self):
+        if self.scheme not in SCHEMES:
+            raise SceneError(f"aa: unknown scheme {self.scheme!r}; {_AA_HELP}")
+        ok = lambda v, lo, hi: not isinstance(v, bool) and isinstance(v, int) and lo <= v <= hi  # noqa: E731
+        if self.scheme == "jittered" and not ok(self.samples, 1, MAX_JITTERED):
+            raise SceneError(f"aa: jittered needs 1..{MAX_JITTERED} samples, got {self.samples!r}; e.g. jittered:16")
+        if self.scheme == "adaptive" and not ok(self.depth, 1, MAX_DEPTH):
+            raise SceneError(f"aa: adaptive needs a depth of 1..{MAX_DEPTH}, got {self.depth!r}; e.g. adaptive:3")
+        for name in ("threshold", "contrast"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < math.inf:
+                raise SceneError(f"aa: {name} {v!r} is not a non-negative number")
+
+    @property
+    def enabled(self) -> bool:
+        return self.scheme != "none"
+
+    @property
+    def rays_per_pixel(self) -> int:
+        """New rays per supersampled pixel (adaptive: the most it can trace)."""
+        if self.scheme == "uniform":
+            return 8
+        if self.scheme == "jittered":
+            return self.samples
+        if self.scheme == "adaptive":
+            return (2**self.depth + 1) ** 2 - 1
+        return 0
+
+    def __str__(self) -> str:
+        text = {"jittered": f"jittered:{self.samples}", "adaptive": f"adaptive:{self.depth}"}.get(self.scheme, self.scheme)
+        return text + ("" if self.edges_only or not self.enabled else ":all")
+
+
+_AA_HELP = "use none, uniform, jittered:N (N rays per pixel, e.g. jittered:16) or adaptive:D (D levels, e.g. adaptive:3)"
+
+
+def parse_aa(spec) -> AntiAliasing:
+    """``"none" | "uniform" | "jittered:N" | "adaptive:D"`` (optionally ``":all"``) -> :class:`AntiAliasing`.
+
+    An :class:`AntiAliasing` passes through; ``None`` is ``"none"``. Raises
+    :class:`SceneError` naming the ``aa`` field.
+    """
+    if isinstance(spec, AntiAliasing):
+        return spec
+    if spec is None:
+        return AntiAliasing()
+    if not isinstance(spec, str):
+        raise SceneError(f"aa: {spec!r} is not an anti-aliasing scheme; {_AA_HELP}")
+    parts = spec.strip().lower().split(":")
+    edges_only = True
+    if len(parts) > 1 and parts[-1] == "all":
+        parts, edges_only = parts[:-1], False
+    scheme, args = parts[0], parts[1:]
+    if scheme not in SCHEMES:
+        raise SceneError(f"aa: unknown scheme {scheme!r}; {_AA_HELP}")
+    wants = {"none": 0, "uniform": 0, "jittered": 1, "adaptive": 1}[scheme]
+    if len(args) != wants or (scheme == "none" and not edges_only):
+        raise SceneError(f"aa: {spec!r} is not an anti-aliasing scheme; {_AA_HELP}")
+    number = 0
+    if wants:
+        try:
+            number = int(args[0])
+        except ValueError:
+            raise SceneError(f"aa: {args[0]!r} in {spec!r} is not a whole number; {_AA_HELP}") from None
+    if scheme == "jittered":
+        return AntiAliasing("jittered", samples=number, edges_only=edges_only)
+    if scheme == "adaptive":
+        return AntiAliasing("adaptive", depth=number, edges_only=edges_only)
+    return AntiAliasing(scheme, edges_only=edges_only)
+
+
+# --------------------------------------------------------------------------
+# Edge detection (§9.1)
+# --------------------------------------------------------------------------
+
+
+def grayscale(image: Array) -> Array:
+    """Eq. 10: intensity ``I = rho . (0.2989, 0.5870, 0.1140)`` of RGB ``(..., 3)`` -> ``(...)``.
+
+    The weights are CCIR 601's; the values keep the image's scale (pass
+    values in ``[0, 1]`` for the threshold of :func:`edge_mask`).
+    """
+    w = jnp.asarray(CCIR_601, jnp.float32)
+    image = jnp.asarray(image, jnp.float32)
+    return image[..., 0] * w[0] + image[..., 1] * w[1] + image[..., 2] * w[2]
+
+
+def sobel(intensity: Array) -> Array:
+    """Eq. 11: ``|(p1 + 2 p2 + p3) - (p7 + 2 p8 + p9)| + |(p3 + 2 p6 + p9) - (p1 + 2 p4 + p7)|``.
+
+    ``intensity (..., H, W)``; ``p1`` is above left of the pixel, ``p5`` the
+    pixel, ``p9`` below right. Borders: the image is extended by repeating its
+    outermost rows and columns, so an edge is found where the picture has one
+    and never along the frame itself (scikit-image's default ``mode="reflect"``
+    does the same for a 3x3 kernel). scikit-image's ``sobel(axis=k)`` divides
+    each term by 4 (its smoothing weights sum to 1): eq. 11 is
+    ``4 (|sobel(I, axis=0)| + |sobel(I, axis=1)|)``.
+    """
+    I = jnp.asarray(intensity, jnp.float32)
+    H, W = I.shape[-2:]
+    pad = [(0, 0)] * (I.ndim - 2) + [(1, 1), (1, 1)]
+    p = jnp.pad(I, pad, mode="edge")
+    at = lambda dy, dx: p[..., 1 + dy : 1 + dy + H, 1 + dx : 1 + dx + W]  # noqa: E731
+    p1, p2, p3 = at(-1, -1), at(-1, 0), at(-1, 1)
+    p4, p6 = at(0, -1), at(0, 1)
+    p7, p8, p9 = at(1, -1), at(1, 0), at(1, 1)
+    gy = (p1 + 2 * p2 + p3) - (p7 + 2 * p8 + p9)
+    gx = (p3 + 2 * p6 + p9) - (p1 + 2 * p4 + p7)
+    return jnp.abs(gy) + jnp.abs(gx)
+
+
+def display_intensity(image: Array) -> Array:
+    """Eq. 10 of the linear image clipped to ``[0, 1]`` (what the screen shows)."""
+    return grayscale(jnp.clip(image, 0.0, 1.0))
+
+
+def edge_mask(image: Image, threshold: float = EDGE_THRESHOLD) -> Array:
+    """§9.1: ``(H, W)`` bool, True where eq. 11 of eq. 10 exceeds ``threshold`` (fig. 19).
+
+    ``image (H, W, 3)`` is a linear render; intensities are taken in
+    ``[0, 1]`` (:func:`display_intensity`), so 0.5 is the report's threshold.
+    """
+    return sobel(display_intensity(image)) > threshold
+
+
+def edge_image(mask: Array) -> Image:
+    """A mask as a picture: selected pixels white, the rest black, ``(H, W, 3)`` float32 (fig. 19)."""
+    return jnp.repeat(jnp.asarray(mask, jnp.float32)[..., None], 3, axis=-1)
+
+
+# --------------------------------------------------------------------------
+# Sample patterns (offsets inside a pixel, in [0, 1]^2; (0, 0) its top left)
+# --------------------------------------------------------------------------
+
+
+def uniform_offsets() -> tuple[np.ndarray, np.ndarray]:
+    """§9.2, fig. 20: the 8 border points (corners and edge midpoints), ``(8,)`` each, row by row."""
+    pts = [(x, y) for y in (0.0, 0.5, 1.0) for x in (0.0, 0.5, 1.0) if (x, y) != (0.5, 0.5)]
+    ox, oy = zip(*pts)
+    return np.asarray(ox, np.float32), np.asarray(oy, np.float32)
+
+
+def grid_shape(n: int) -> tuple[int, int]:
+    """``(rows, cols)`` of the jittered grid for ``n`` samples: ``cols`` the smallest divisor >= sqrt(n).
+
+    16 -> (4, 4), 64 -> (8, 8), 2 -> (1, 2), 8 -> (2, 4), 32 -> (4, 8).
+    """
+    cols = next(c for c in range(1, n + 1) if n % c == 0 and c * c >= n)
+    return n // cols, cols
+
+
+def jittered_offsets(n: int, seed, pixel: Array) -> tuple[Array, Array]:
+    """§9.3, fig. 21: one random point in each cell of the ``rows x cols`` grid, ``(P, n)`` each.
+
+    Sample ``k`` lies in row ``k // cols``, column ``k % cols``; its position
+    comes from :func:`jaxrt.sampling.uniform` with ``sample = k + 1`` (sample
+    0 is the pixel's own ray) on the pixel-jitter streams, so it depends only
+    on ``(seed, pixel, k)``. Each offset is kept inside its float32 cell
+    ``[c / cols, (c + 1) / cols)`` (rounding ``(c + u) / cols`` could land on
+    the next cell's edge).
+    """
+    rows, cols = grid_shape(n)
+    k = jnp.arange(n, dtype=jnp.int32)
+    pixel = jnp.asarray(pixel)[..., None]
+    ux = sampling.uniform(seed, pixel, k + 1, 0, sampling.STREAM_PIXEL_X)
+    uy = sampling.uniform(seed, pixel, k + 1, 0, sampling.STREAM_PIXEL_Y)
+
+    def axis(cell, u, count):
+        cell = cell.astype(jnp.float32)
+        below = jnp.nextafter((cell + 1) / count, jnp.float32(0))  # last float32 inside the cell
+        return jnp.clip((cell + u) / count, cell / count, below)
+
+    return axis(k % cols, ux, cols), axis(k // cols, uy, rows)
+
+
+# --------------------------------------------------------------------------
+# Supersampling
+# --------------------------------------------------------------------------
+
+
+class Stats(NamedTuple):
+    """What a supersampling pass did: pixels selected and new rays traced (int32 scalars)."""
+
+    pixels: Array
+    rays: Array
+
+
+def batch_pixels(spec: AntiAliasing, chunk_size: int) -> int:
+    """Pixels per batch ``P``: about ``chunk_size`` new rays for uniform and jittered.
+
+    Adaptive batches ``chunk_size / 4`` pixels (their corners are one chunk of
+    rays) and fewer for deep lattices, so that the lattice of colours held per
+    batch stays within 16 chunks of floats.
+    """
+    if spec.scheme == "adaptive":
+        n = (2**spec.depth + 1) ** 2
+        return max(1, min(chunk_size // 4, 16 * chunk_size // n))
+    return max(1, chunk_size // max(spec.rays_per_pixel, 1))
+
+
+def _pixel_corners(pixel: Array, width: int) -> tuple[Array, Array]:
+    """Top-left image position ``(x, y)`` of flat pixel ids, float32."""
+    return (pixel % width).astype(jnp.float32), (pixel // width).astype(jnp.float32)
+
+
+def _average(own: Array, samples: Array) -> Array:
+    """``(own + sum(samples)) / (n + 1)`` written as ``own + sum(samples - own) / (n + 1)``.
+
+    ``own (P, 3)``, ``samples (P, n, 3)``. The same number in exact arithmetic;
+    written this way, a pixel whose samples all equal its own ray keeps its
+    value bit for bit.
+    """
+    n = samples.shape[1]
+    return own + jnp.sum(samples - own[:, None], axis=1) / jnp.float32(n + 1)
+
+
+def supersample_pixels(
+    spec: AntiAliasing, trace: Tracer, pixel: Array, own: Array, width: int, seed, chunk_size: int,
+    valid: Array | None = None,
+) -> tuple[Array, Array]:
+    """New colours ``(P, 3)`` of pixels ``pixel (P,)`` whose own ray gave ``own (P, 3)``; and rays traced.
+
+    Uniform and jittered trace ``P x n`` rays in one call; adaptive traces
+    level by level, only the lattice points its decisions need. ``valid
+    (P,)`` marks the pixels that count (a batch's padding does not): the ray
+    count is theirs, and adaptive traces nothing for the others.
+    """
+    valid = jnp.ones(pixel.shape, bool) if valid is None else valid
+    if spec.scheme == "adaptive":
+        return _adaptive(spec, trace, pixel, own, width, chunk_size, valid)
+    P = pixel.shape[0]
+    if spec.scheme == "uniform":
+        ox, oy = (jnp.broadcast_to(jnp.asarray(o), (P, 8)) for o in uniform_offsets())
+    else:
+        ox, oy = jittered_offsets(spec.samples, seed, pixel)
+    n = ox.shape[1]
+    x0, y0 = _pixel_corners(pixel, width)
+    px, py = x0[:, None] + ox, y0[:, None] + oy
+    sample = jnp.broadcast_to(jnp.arange(1, n + 1, dtype=jnp.int32), (P, n))
+    colours = trace(px.reshape(-1), py.reshape(-1), jnp.repeat(pixel, n), sample.reshape(-1))
+    return _average(own, colours.reshape(P, n, 3)), jnp.sum(valid, dtype=jnp.int32) * n
+
+
+class _Lattice(NamedTuple):
+    """Static index tables of adaptive sampling to depth ``D`` (NumPy, built once per depth).
+
+    Lattice point ``(i, j)``, flat ``f = i N + j``, is at offset ``(j, i) / 2^D``
+    in the pixel. Step ``t`` of the loop traces the points that the cells cut
+    at step ``t - 1`` add (step 0: the 4 corners, added by the pixel itself),
+    then decides which cells of level ``t`` to cut. ``C`` is the most cells of
+    a level, ``4^(D-1)``; index ``C`` is a padding cell that is never cut.
+    """
+
+    owners: np.ndarray  # (D + 1, N*N, 2): the cells of the previous step that add point f
+    corners: np.ndarray  # (D + 1, C, 4): the corners of each cell of level t (padding at t = D)
+    parent: np.ndarray  # (D + 1, C): the cell of level t - 1 that contains it
+    real: np.ndarray  # (D + 1, C) bool: the cell exists (level t has 4^t cells)
+
+
+def _lattice(D: int) -> _Lattice:
+    N, C = 2**D + 1, 4 ** (D - 1)
+    f = lambda i, j: i * N + j  # noqa: E731
+    owners = np.full((D + 1, N * N, 2), C, np.int32)
+    corners = np.zeros((D + 1, C, 4), np.int32)
+    parent = np.zeros((D + 1, C), np.int32)
+    real = np.zeros((D + 1, C), bool)
+    for i, j in ((0, 0), (0, N - 1), (N - 1, 0), (N - 1, N - 1)):
+        owners[0, f(i, j), 0] = 0  # step 0: cell 0 stands for the pixel itself
+    for level in range(D):
+        s, h, n = 2 ** (D - level), 2 ** (D - level - 1), 2**level
+        for a in range(n):
+            for b in range(n):
+                c, i, j = a * n + b, a * s, b * s
+                corners[level, c] = (f(i, j), f(i, j + s), f(i + s, j), f(i + s, j + s))
+                parent[level, c] = (a // 2) * (n // 2) + b // 2 if level else 0
+                real[level, c] = True
+                for point in (f(i + h, j + h), f(i, j + h), f(i + s, j + h), f(i + h, j), f(i + h, j + s)):
+                    slot = 0 if owners[level + 1, point, 0] == C else 1
+                    owners[level + 1, point, slot] = c  # an edge midpoint has two cells
+    return _Lattice(owners, corners, parent, real)
+
+
+def _adaptive(spec: AntiAliasing, trace: Tracer, pixel, own, width, chunk_size, valid):
+    """Adaptive subdivision on a ``(2^D + 1)^2`` lattice per pixel (see the module docstring).
+
+    One ``fori_loop`` over the ``D + 1`` steps with one call of ``trace``
+    inside, so the tracer is compiled once whatever the depth.
+    """
+    D = spec.depth
+    N, C = 2**D + 1, 4 ** (D - 1)
+    table = jax.tree.map(jnp.asarray, _lattice(D))
+    P = pixel.shape[0]
+    x0, y0 = _pixel_corners(pixel, width)
+    centre = (N // 2) * N + N // 2  # the pixel's own ray
+    own_intensity = display_intensity(own)
+    total = P * N * N
+    R = min(chunk_size, total)
+
+    def trace_needed(need, value, intensity, rays):
+        """Trace the lattice points ``need (P, N*N)``, in batches of ``R`` rays; only those."""
+        order = jnp.nonzero(need.reshape(-1), size=total, fill_value=total)[0]
+        order = jnp.pad(order, (0, -total % R), constant_values=total)
+        count = jnp.sum(need, dtype=jnp.int32)
+
+        def batch(k, state):
+            value, intensity = state
+            idx = jax.lax.dynamic_slice_in_dim(order, k * R, R)
+            q = jnp.minimum(idx, total - 1)
+            p, point = q // (N * N), q % (N * N)
+            i, j = (point // N).astype(jnp.float32), (point % N).astype(jnp.float32)
+            colour = trace(x0[p] + j / (N - 1), y0[p] + i / (N - 1), pixel[p], 1 + point)
+            p = jnp.where(idx < total, p, P)  # padding: out of range, dropped by the scatters
+            # Colours are held as differences from the pixel's own ray, so a
+            # pixel whose points all agree with it keeps its value exactly.
+            value = value.at[p, point].set(colour - own[jnp.minimum(p, P - 1)], mode="drop")
+            intensity = intensity.at[p, point].set(display_intensity(colour), mode="drop")
+            return value, intensity
+
+        value, intensity = jax.lax.fori_loop(0, (count + R - 1) // R, batch, (value, intensity))
+        return value, intensity, rays + count
+
+    def step(t, state):
+        value, intensity, known, cut, cuts, rays = state
+        owners = table.owners[t]  # (N*N, 2)
+        need = (cut[:, owners[:, 0]] | cut[:, owners[:, 1]]) & ~known
+        value, intensity, rays = trace_needed(need, value, intensity, rays)
+        known = known | need
+        # Cells of level t: cut where their corners' intensities differ by more than `contrast`.
+        g = intensity[:, table.corners[t]]  # (P, C, 4)
+        first = t == 0  # the pixel's own ray is free: it joins the first decision
+        hi = jnp.maximum(g.max(-1), jnp.where(first, own_intensity, -jnp.inf)[:, None])
+        lo = jnp.minimum(g.min(-1), jnp.where(first, own_intensity, jnp.inf)[:, None])
+        new_cut = cut[:, table.parent[t]] & table.real[t] & (hi - lo > spec.contrast)
+        cut = jnp.pad(new_cut, ((0, 0), (0, 1)))  # column C: the padding cell
+        return value, intensity, known, cut, cuts.at[t].set(cut), rays
+
+    value = jnp.zeros((P, N * N, 3), jnp.float32)
+    intensity = jnp.zeros((P, N * N), jnp.float32).at[:, centre].set(own_intensity)
+    known = jnp.zeros((P, N * N), bool).at[:, centre].set(True)
+    start = jnp.zeros((P, C + 1), bool).at[:, 0].set(valid)  # step 0: the pixel "cuts" itself
+    cuts = jnp.zeros((D + 1, P, C + 1), bool)
+    value, _, _, _, cuts, rays = jax.lax.fori_loop(
+        0, D + 1, step, (value, intensity, known, start, cuts, jnp.int32(0))
+    )
+
+    # A cell's value: the mean of its quarters if it was cut, else of its corners.
+    value = value.reshape(P, N, N, 3)
+
+    def corner_mean(v):  # (P, m+1, m+1, 3) -> (P, m, m, 3)
+        return (v[:, :-1, :-1] + v[:, :-1, 1:] + v[:, 1:, :-1] + v[:, 1:, 1:]) * 0.25
+
+    cell = corner_mean(value)  # the finest cells
+    for level in reversed(range(D)):
+        s, n = 2 ** (D - level), 2**level
+        q = cell.reshape(P, n, 2, n, 2, 3)
+        quarters = (q[:, :, 0, :, 0] + q[:, :, 0, :, 1] + q[:, :, 1, :, 0] + q[:, :, 1, :, 1]) * 0.25
+        was_cut = cuts[level, :, : n * n].reshape(P, n, n, 1)
+        cell = jnp.where(was_cut, quarters, corner_mean(value[:, ::s, ::s]))
+    return own + cell[:, 0, 0], rays
+
+
+def select_pixels(image: Image, spec: AntiAliasing) -> Array:
+    """The ``(H, W)`` bool mask of pixels ``spec`` supersamples: :func:`edge_mask`, or all."""
+    if spec.edges_only:
+        return edge_mask(image, spec.threshold)
+    return jnp.ones(image.shape[:2], bool)
+
+
+def supersample(
+    image: Image, spec: AntiAliasing, trace: Tracer, seed=0, *, chunk_size: int = 1 << 16,
+    mask: Array | None = None, return_stats: bool = False,
+):
+    """Anti-alias a rendered frame ``image (H, W, 3)``: new rays in the selected pixels only.
+
+    ``mask (H, W)`` defaults to :func:`select_pixels`. The selected pixels'
+    flat ids are put first in a frame-sized list (a static size, one int32
+    per pixel); a ``fori_loop`` runs over as many batches of
+    :func:`batch_pixels` ids as there are selected pixels, so the work is the
+    selected pixels' (rounded up to one batch), never a full frame, and no
+    pixel is dropped however many are selected. Returns the new image, and
+    :class:`Stats` with ``return_stats``.
+    """
+    H, W = image.shape[:2]
+    n = H * W
+    flat = image.reshape(n, 3)
+    if not spec.enabled:
+        return (image, Stats(jnp.int32(0), jnp.int32(0))) if return_stats else image
+    mask = select_pixels(image, spec) if mask is None else mask
+    P = min(batch_pixels(spec, chunk_size), n)
+    order = jnp.nonzero(mask.reshape(-1), size=n, fill_value=n)[0]
+    order = jnp.pad(order, (0, -n % P), constant_values=n)
+    count = jnp.sum(mask, dtype=jnp.int32)
+
+    def batch(k, state):
+        out, rays = state
+        ids = jax.lax.dynamic_slice_in_dim(order, k * P, P)
+        pixel = jnp.minimum(ids, n - 1)  # padding repeats the last pixel; its result is dropped
+        colour, traced = supersample_pixels(spec, trace, pixel, flat[pixel], W, seed, chunk_size, ids < n)
+        return out.at[ids].set(colour, mode="drop"), rays + traced
+
+    out, rays = jax.lax.fori_loop(0, (count + P - 1) // P, batch, (flat, jnp.int32(0)))
+    out = out.reshape(H, W, 3)
+    return (out, Stats(count, rays)) if return_stats else out
