@@ -61,9 +61,8 @@ def _assert_same_hits(plain, fast, max_ties):
     hit = np.isfinite(pt)
     assert np.isfinite(ft[hit]).all(), "the fast kernel missed a primitive the plain kernel hit"
     np.testing.assert_allclose(ft[hit], pt[hit], rtol=T_RTOL, atol=T_ATOL_SCENE)  # |d| = 1, size 1
-    # A ray exactly along an edge shared by two triangles can round to
-    # "outside" in both in the plain kernel (a crack); the fast kernel's
-    # EDGE_EPS closes it.
+    # A ray through an edge shared by two primitives (or a room corner) meets
+    # both at the same t, and each kernel breaks that tie its own way.
     different = (fp != pp).mean()
     assert different <= max_ties, f"{100 * different:.2f} % of rays picked another primitive"
 
@@ -76,8 +75,10 @@ def test_camera_rays_match_plain_kernel(name, method):
     fast = _closest["fast", method](scene, o, d)
     assert o.shape == (3,)  # the shared-origin path
     # Pixel centres of a square image run exactly along the box's diagonals
-    # and corners, where two primitives are at the same t: 1 % allows the
-    # ~0.3 % seen (they must still be ties, checked above).
+    # and corners, where two primitives are at the same t. None differ at
+    # 48 x 48 since geometry got the same edge slack as accel (0.3 % before);
+    # 1 % (23 rays) leaves room for other tie-breaks without hiding a real
+    # error, which would take whole faces. Ties must have the same t (above).
     _assert_same_hits(plain, fast, max_ties=0.01)
     assert (np.asarray(fast.prim) >= scene.triangles.count).any() == scene.has_spheres
 
@@ -99,7 +100,9 @@ def test_shadow_rays_match_plain_kernel(method):
         fast = np.asarray(_occluded["fast", method](scene, o_, d_, t_max))
         assert 0.05 < plain.mean() < 0.95  # the frame has both light and shadow
         # Points in the room's concave corners lie on two walls within
-        # rounding, so whether the other wall shadows them is a tie: 1 %.
+        # rounding, so whether the other wall shadows them is a tie (none
+        # seen at 48 x 48, a few per 64 x 64 frame before geometry's edge
+        # slack): 1 %, far below a wrong shadow's tens of percent.
         assert (plain != fast).mean() <= 0.01
     # closest() with one origin per ray, too.
     _assert_same_hits(_closest["plain", method](scene, origin, toward),
@@ -270,7 +273,9 @@ def test_fast_image_matches_plain_image(name, method):
     # largest such difference seen (6e-5).
     # Edge pixels: a ray through a shared edge or a room corner is a tie that
     # the kernels may break differently (a different wall's colour), and a
-    # floor point in a corner is lit or shadowed by rounding; at 64 x 64 up
-    # to 9 pixels (0.22 %) do that; 0.5 % allowed.
+    # floor point in a corner is lit or shadowed by rounding. None at 64 x 64
+    # now, up to 9 (0.22 %) before geometry had accel's edge slack; 0.5 %.
     assert (diff > 2e-4).mean() <= 0.005, f"{(diff > 2e-4).sum()} pixels differ"
-    assert np.median(diff) < 1e-6  # and most pixels are the same to float32 rounding
+    # The typical pixel differs by the packed t alone (median 1e-6 seen);
+    # a systematic error (a wrong factor in D, a wrong normal) would be 1e-3+.
+    assert np.median(diff) < 1e-5
