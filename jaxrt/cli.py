@@ -25,30 +25,28 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{message}; see 'jaxrt {self.prog.split()[-1]} --help'" if " " in self.prog else message)
 
 
-def _positive_int(name):
+def _whole_number(name, at_least: int):
+    """An argparse type: an integer ``>= at_least``, or a one-line error naming ``name``."""
+
     def parse(text):
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {value}")
+        if value < at_least:
+            bound = "at least 1" if at_least == 1 else f"{at_least} or more"
+            raise argparse.ArgumentTypeError(f"{name} must be {bound}, got {value}")
         return value
 
     return parse
+
+
+def _positive_int(name):
+    return _whole_number(name, 1)
 
 
 def _nonnegative_int(name):
-    def parse(text):
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be 0 or more, got {value}")
-        return value
-
-    return parse
+    return _whole_number(name, 0)
 
 
 def _fraction(name):
