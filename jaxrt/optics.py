@@ -99,8 +99,9 @@ def fresnel_dielectric(cos_i: Scalar, eta: Scalar) -> Fresnel:
 
 
 def fresnel_schlick(cos_i: Scalar, eta: Scalar) -> Scalar:
-    """Schlick's approximation ``R0 + (1 - R0)(1 - cos)^5``, with ``cos`` taken on the
-    denser side and 1 under total internal reflection."""
+    """Schlick's approximation ``R0 + (1 - R0)(1 - cos)^5``, with ``cos`` the angle on the
+    less dense side (the incident one going in, the transmitted one coming out),
+    and 1 under total internal reflection."""
     cos_i = jnp.clip(cos_i, 0.0, 1.0)
     r0 = jnp.square((eta - 1.0) / (eta + 1.0))
     k = cos2_transmitted(cos_i, eta)

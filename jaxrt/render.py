@@ -109,6 +109,9 @@ class Settings:
 
 def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array, seed=0) -> Array:
     """Colour ``(N, 3)`` of flat pixel indices ``pixel (N,)`` (row-major, row 0 at the top)."""
+    if settings.aa.enabled:  # rather than a frame silently without it
+        raise SceneError(f"aa: {settings.aa} needs the whole frame (its edge mask); render_pixels traces "
+                         "pixel centres only: use render, render_image or render_tiles")
     if settings.kernel == "fast":
         from . import accel
 
@@ -187,8 +190,19 @@ def _tracer(scene, camera, settings, seed):
     return lambda px, py, pixel, sample: render_points(scene, camera, settings, px, py, pixel, seed, sample)
 
 
-#: ``render_image`` compiled; one executable per (settings, image size, scene shapes).
-render = jax.jit(render_image, static_argnames="settings")
+_render_jit = jax.jit(render_image, static_argnames="settings")
+
+
+def render(scene: Scene, camera: Camera, settings: Settings = Settings(), seed=0) -> Image:
+    """:func:`render_image` compiled: one executable per (settings, image size, scene shapes).
+
+    The seed is normalised to a ``uint32`` array first, so ``render(s, c, st)``,
+    ``render(s, c, st, 3)`` and ``render(s, c, st, seed=3)`` share one executable.
+    """
+    return _render_jit(scene, camera, settings, jnp.asarray(seed, jnp.uint32))
+
+
+render._cache_size = _render_jit._cache_size  # compilation counting, as on a jitted function
 
 
 @jax.jit(static_argnames=("settings", "size"))

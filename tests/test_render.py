@@ -37,6 +37,15 @@ def test_moving_light_or_changing_colour_does_not_recompile(fig14):
         assert np.abs(image - first).max() > 1e-3
 
 
+def test_seed_as_default_positional_or_keyword_shares_one_program(fig14):
+    p = fig14
+    render(p.scene, p.camera, p.settings)
+    size = render._cache_size()
+    render(p.scene, p.camera, p.settings, 3)
+    render(p.scene, p.camera, p.settings, seed=4)
+    assert render._cache_size() == size
+
+
 def test_changing_static_settings_compiles_a_new_program(fig14):
     p = fig14
     render(p.scene, p.camera, p.settings)

@@ -253,6 +253,10 @@ GLASS = make_material("glass", (1.0, 1.0, 1.0), ior=1.52)
 SMOKED_GLASS = make_material("glass", (1.0, 1.0, 1.0), ior=1.52, absorption=0.05)
 FRESNEL_GLASS = make_material("glass_fresnel", (1.0, 1.0, 1.0), ior=1.52)
 SPECULAR = Settings(shading="direct", shadows=True, max_bounces=10)
+#: Rays entering the glass block through its top reflect totally off its
+#: sides about 14 times before they reach the floor: 10 bounces would show
+#: the void there.
+GLASS_BOUNCES = SPECULAR.replace(max_bounces=20)
 
 #: Fig. 29's changed colours (the report changes the void and the diffuse
 #: colours without giving them): softer walls and a pale blue void.
@@ -277,7 +281,7 @@ def _fig16(c):
 @_figure("fig17", "refraction only through a glass short block, mirror tall block (report 8)")
 def _fig17(c):
     scene = cornell_scene(spheres=True, materials={"short block": GLASS, "tall block": MIRROR, "wall sphere": MIRROR})
-    return scene, c, SPECULAR
+    return scene, c, GLASS_BOUNCES
 
 
 @_figure("fig17_smoked", "fig17 with 5% of the refracted light lost on entering the glass (report 8)")
@@ -285,7 +289,7 @@ def _fig17_smoked(c):
     scene = cornell_scene(
         spheres=True, materials={"short block": SMOKED_GLASS, "tall block": MIRROR, "wall sphere": MIRROR}
     )
-    return scene, c, SPECULAR
+    return scene, c, GLASS_BOUNCES
 
 
 #: The zoomed-in mirror view of figs. 22-25 ("a zoom on the mirror after a few
