@@ -460,6 +460,313 @@ class FastIntersector:
                 blocked = _loop(test, table, first, group, r, shared, blocked, update)
         return blocked
 
+    def occluded_to_rect(self, scene, o: Array, rect, u: Array, v: Array, candidates=None) -> Array:
+        """Is anything on the open segments from ``o[p]`` to ``corner + u[p, l] edge_u + v[p, l] edge_v``?
+
+        ``o (P, 3)``: one origin per bundle (a shaded point); ``rect = (corner,
+        edge_u, edge_v)``, each ``(3,)``, a parallelogram (an area light);
+        ``u, v (P, L)`` in ``[0, 1]``: where the point's ``L`` segments end on
+        it. ``candidates (W, P)``: :meth:`rect_candidates` of these points
+        (computed here if not given). Returns ``(P, L)`` bool: what
+        :meth:`occluded` answers for ``o``, ``d = end - o``, ``t_max = 1``, up to
+        rounding. See the notes above :data:`CULL_MARGIN` for how.
+        """
+        if candidates is None:
+            candidates = self.rect_candidates(scene, o, rect)
+        return _rect_occlusion(scene, o, rect, u, v, candidates)
+
+    def rect_candidates(self, scene, o: Array, rect) -> Array:
+        """``(W, N)`` uint32 words, bit ``k % 32`` of word ``k // 32`` for primitive ``k``
+        (triangles, then spheres): may it block a segment from ``o[i]`` to the
+        parallelogram ``rect``? One that may not blocks none of them (see the
+        notes above :data:`CULL_MARGIN`); points with no candidates (all words
+        0) need no shadow rays."""
+        return _rect_candidates(scene, o, rect)
+
+
+# --------------------------------------------------------------------------
+# Shadow segments to an area light, bundled per shaded point
+# --------------------------------------------------------------------------
+#
+# The L segments of a shaded point share its origin, and their ends lie on one
+# plane, at q(u, v) = corner + u edge_u + v edge_v. Written as signs of volumes,
+# the segment/triangle test is four linear functions of the end point (the end
+# is inside the cone from o over the triangle, and beyond the triangle's
+# plane), so for one point and one triangle it is four c0 + c_u u + c_v v with
+# twelve numbers computed once per (point, triangle). The loop then costs
+# eight multiply-adds and four compares per ray and triangle (no cross
+# product, no division) and reads two arrays, u and v.
+#
+# In detail, with a, b, c = v0 - o, v1 - o, v2 - o, n = (v1 - v0) x (v2 - v0),
+# D = a . n and s = sign(D), the end's offset q = end - o is
+# alpha a + beta b + gamma c with alpha |D| = s q . (b x c) (and cyclically):
+# the ray from o through the end meets the triangle's plane at
+# t = 1 / (alpha + beta + gamma), in the point with barycentrics
+# (alpha, beta, gamma) / (alpha + beta + gamma). So the segment is blocked
+# when s n . (end - v0) > 0 (the end is past the plane, t < 1, which also
+# gives t > 0) and each of alpha, beta, gamma is at least -EDGE_EPS times their
+# sum: s q . (b x c + EDGE_EPS n) >= 0 and cyclically, the edge slack of the
+# kernels above. A point on a triangle's plane (D = 0) is not blocked by it.
+#
+# Culling, per point and exact: a primitive is a *candidate* for a point when
+# it may block one of its segments: its box (a triangle's grown by the edge
+# slack, plus CULL_MARGIN) meets the box of the point and the light, and (for
+# a triangle) each of the four functions is non-negative somewhere on the
+# light (its largest value over the rectangle's corners, plus a rounding
+# allowance). A primitive that is not a candidate is made to miss the point's
+# rays (its plane function is set to -1), so a point's answer depends on the
+# point alone, never on which points share its batch. A batch loops only over
+# the union of its points' candidates: in a room lit through its ceiling the
+# walls, floor and ceiling are never candidates (every shaded point sits
+# SPAWN_EPS inside the room), and most points have none at all (lights.py
+# puts those together, so most batches trace nothing).
+#
+# Everything runs on one-dimensional per-point arrays with scalar
+# per-primitive constants, or (P, L) arrays with the rays of a point minor:
+# a per-point number is then a constant of the inner loop. (Broadcast along
+# the minor axis instead, XLA:CPU's loops were 3-20x slower.) The per-point
+# numbers of a batch's next primitives are computed one loop step ahead and
+# carried, so XLA stores them instead of recomputing them for every ray.
+
+#: Relative margin (of the largest coordinate involved) by which a primitive's
+#: box is grown before it stops being a candidate: far above float32 rounding
+#: (2**-23), far below ``shading.SPAWN_EPS`` (2**-13), so a surface is no
+#: candidate for the points offset from it.
+CULL_MARGIN = 2.0**-17
+
+#: Rounding allowance of the candidate test's linear functions, relative to
+#: the sum of their coefficients' magnitudes (their float32 evaluation errs by
+#: a few 2**-24 of that).
+_CANDIDATE_TOL = 2.0**-20
+
+#: Primitives per loop step: in the candidate pass, and in a batch's loop
+#: (where few primitives are left).
+_CANDIDATE_GROUP = 8
+_RECT_GROUP = 2
+
+
+def _triangle_box(v: Array) -> tuple[Array, Array]:
+    """``(lo, hi) (T, 3)``: the box of each triangle grown by twice the edge slack."""
+    v0, e1, e2 = v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    s = 2 * EDGE_EPS
+    corners = jnp.stack([v0 - s * (e1 + e2), v0 + (1 + 2 * s) * e1 - s * e2, v0 - s * e1 + (1 + 2 * s) * e2], 1)
+    return jnp.min(corners, 1), jnp.max(corners, 1)
+
+
+def _rect_tables(scene, rect):
+    """Per-primitive constants ``(T, 21)`` and ``(S, 10)``: vertices, normal, the
+    plane function's coefficients and the grown box; centre, radius^2, box."""
+    corner, eu, ev = rect
+    out = []
+    if scene.triangles.count:
+        vt = scene.triangles.vertices
+        n = jnp.cross(vt[:, 1] - vt[:, 0], vt[:, 2] - vt[:, 0])
+        h = jnp.stack([jnp.sum(n * (corner - vt[:, 0]), -1), n @ eu, n @ ev], -1)
+        lo, hi = _triangle_box(vt)
+        out.append(jnp.concatenate([vt.reshape(-1, 9), n, h, lo, hi], -1))
+    else:
+        out.append(None)
+    if scene.has_spheres:
+        sph = scene.spheres
+        r = sph.radius[:, None]
+        out.append(jnp.concatenate([sph.center, r * r, sph.center - r, sph.center + r], -1))
+    else:
+        out.append(None)
+    return out
+
+
+def _point_box(o, rect):
+    """The box of each point and the parallelogram: ``lo, hi``, three ``(P,)`` each."""
+    corner, eu, ev = rect
+    pts = jnp.stack([corner, corner + eu, corner + ev, corner + eu + ev])
+    lo, hi = jnp.min(pts, 0), jnp.max(pts, 0)
+    return [jnp.minimum(o[:, k], lo[k]) for k in range(3)], [jnp.maximum(o[:, k], hi[k]) for k in range(3)]
+
+
+def _meets(row_lo, row_hi, lo, hi):
+    """Does the primitive box (three scalars each) meet the point boxes, grown by CULL_MARGIN?"""
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.concatenate([row_lo, row_hi]))),
+                        jnp.maximum(jnp.maximum(*(jnp.abs(x) for x in lo[:2])), jnp.abs(lo[2])))
+    scale = jnp.maximum(scale, jnp.maximum(jnp.maximum(*(jnp.abs(x) for x in hi[:2])), jnp.abs(hi[2])))
+    m = CULL_MARGIN * scale
+    ok = True
+    for k in range(3):
+        ok = ok & (row_lo[k] - m <= hi[k]) & (row_hi[k] + m >= lo[k])
+    return ok
+
+
+def _cross(p, q):
+    return (p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0])
+
+
+def _dot_c(p, q):
+    return p[0] * q[0] + p[1] * q[1] + p[2] * q[2]
+
+
+def _triangle_functions(row, o, rect):
+    """The four linear functions of one triangle (a ``(21,)`` row of :func:`_rect_tables`)
+    for points ``o (P, 3)``: twelve ``(P,)`` arrays ``c0, c_u, c_v`` per function."""
+    corner, eu, ev = rect
+    ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+    a = (row[0] - ox, row[1] - oy, row[2] - oz)
+    b = (row[3] - ox, row[4] - oy, row[5] - oz)
+    c = (row[6] - ox, row[7] - oy, row[8] - oz)
+    n = (row[9], row[10], row[11])
+    s = jnp.sign(_dot_c(a, n))
+    q0 = (corner[0] - ox, corner[1] - oy, corner[2] - oz)
+    out = []
+    for y in (_cross(b, c), _cross(c, a), _cross(a, b)):
+        y = tuple(y[k] + EDGE_EPS * n[k] for k in range(3))
+        out += [s * _dot_c(y, q0), s * _dot_c(y, eu), s * _dot_c(y, ev)]
+    out += [s * row[12], s * row[13], s * row[14]]  # s n . (q - v0): from v0, no cancellation against D
+    return out
+
+
+def _sphere_functions(row, o, rect):
+    """``oc . d`` as ``c0, c_u, c_v`` and ``|oc|^2 - r^2`` for one sphere row: four ``(P,)``."""
+    corner, eu, ev = rect
+    oc = (o[:, 0] - row[0], o[:, 1] - row[1], o[:, 2] - row[2])
+    q0 = (corner[0] - o[:, 0], corner[1] - o[:, 1], corner[2] - o[:, 2])
+    return [_dot_c(oc, q0), _dot_c(oc, eu), _dot_c(oc, ev), _dot_c(oc, oc) - row[3]]
+
+
+def _rect_candidates(scene, o, rect):
+    tri, sph = _rect_tables(scene, rect)
+    lo, hi = _point_box(o, rect)
+    tests = []
+    if tri is not None:
+        def may(row):
+            f = _triangle_functions(row, o, rect)
+            ok = _meets(row[15:18], row[18:21], lo, hi)
+            for k in range(4):
+                c0, cu, cv = f[3 * k : 3 * k + 3]
+                top = c0 + jnp.maximum(cu, 0.0) + jnp.maximum(cv, 0.0)  # largest value on the rectangle
+                top = top + _CANDIDATE_TOL * (jnp.abs(c0) + jnp.abs(cu) + jnp.abs(cv))
+                ok = ok & ((top >= 0) if k < 3 else (top > 0))
+            return ok
+
+        tests.append((may, tri))
+    if sph is not None:
+        tests.append((lambda row: _meets(row[4:7], row[7:10], lo, hi), sph))
+    # Bit j % 32 of word j // 32 for primitive j, triangles first; a group of
+    # primitives per loop step, OR-ed into the words (elementwise, so XLA
+    # vectorises it: a step that stored a (group, N) bool block did not).
+    n_prims = scene.triangles.count + scene.spheres.count
+    words = [jnp.zeros(o.shape[:1], jnp.uint32) for _ in range(-(-n_prims // 32))]
+    first = 0
+    for fn, table in tests:
+        count = table.shape[0]
+        table = _pad(table, -(-count // _CANDIDATE_GROUP) * _CANDIDATE_GROUP)
+
+        def step(g, words, fn=fn, table=table, count=count, first=first):
+            out = list(words)
+            for i in range(_CANDIDATE_GROUP):
+                j = g * _CANDIDATE_GROUP + i
+                ok = fn(jax.lax.dynamic_index_in_dim(table, j, keepdims=False)) & (j < count)
+                bit = (ok.astype(jnp.uint32) << ((first + j) % 32).astype(jnp.uint32))
+                for w in range(len(out)):
+                    out[w] = out[w] | jnp.where((first + j) // 32 == w, bit, jnp.uint32(0))
+            return tuple(out)
+
+        words = jax.lax.fori_loop(0, table.shape[0] // _CANDIDATE_GROUP, step, tuple(words))
+        first += count
+    return jnp.stack(words)
+
+
+def _bit(words, j):
+    """Bit ``j`` (traced) of candidate words ``(W, ...)``: bool ``(...)``."""
+    word = jax.lax.dynamic_index_in_dim(words, j // 32, keepdims=False)
+    return ((word >> (j % 32).astype(jnp.uint32)) & 1) == 1
+
+
+def _rect_occlusion(scene, o, rect, u, v, candidates):
+    corner, eu, ev = rect
+    P, L = u.shape
+    tri, sph = _rect_tables(scene, rect)
+    union = jax.lax.reduce(candidates, jnp.uint32(0), jax.lax.bitwise_or, (1,))  # (W,): the batch's
+    K = scene.triangles.count + scene.spheres.count
+    keep = jnp.stack([_bit(union, jnp.int32(j)) for j in range(K)])  # (K,)
+    blocked = jnp.zeros((P, L), bool)
+    T = scene.triangles.count
+    if tri is not None:
+        def rows(j):  # the gated functions of triangle j: (12, P, 1)
+            f = _triangle_functions(jax.lax.dynamic_index_in_dim(tri, j, keepdims=False), o, rect)
+            own = _bit(candidates, j)
+            f[9] = jnp.where(own, f[9], -1.0)  # not a candidate: never past its plane
+            return jnp.stack(f)[..., None]
+
+        with jax.named_scope("triangle_test"):
+            blocked = _culled_loop(_rect_triangle_test, rows, T, keep[:T], (u, v), blocked)
+    if sph is not None:
+        q0 = corner - o
+        # |d|^2 = |q0 + u eu + v ev|^2 per ray, d = end - o.
+        dd = (_dot3(q0, q0)[:, None] + u * (2 * _dot3(q0, eu))[:, None] + v * (2 * _dot3(q0, ev))[:, None]
+              + jnp.dot(eu, eu) * u * u + 2 * jnp.dot(eu, ev) * u * v + jnp.dot(ev, ev) * v * v)
+
+        def sphere_rows(j):
+            f = _sphere_functions(jax.lax.dynamic_index_in_dim(sph, j, keepdims=False), o, rect)
+            own = _bit(candidates, T + j)
+            # Not a candidate: b = 0, c = 1, no real root.
+            f = [jnp.where(own, x, miss) for x, miss in zip(f, (0.0, 0.0, 0.0, 1.0))]
+            return jnp.stack(f)[..., None]
+
+        with jax.named_scope("sphere_test"):
+            blocked = _culled_loop(_rect_sphere_test, sphere_rows, sph.shape[0], keep[T:], (u, v, dd), blocked)
+    return blocked
+
+
+def _dot3(a, b):
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _rect_triangle_test(row, rays):
+    u, v = rays
+    f = [row[k] + u * row[k + 1] + v * row[k + 2] for k in (0, 3, 6, 9)]
+    return (f[0] >= 0) & (f[1] >= 0) & (f[2] >= 0) & (f[3] > 0)
+
+
+def _rect_sphere_test(row, rays):
+    """A root of ``|d|^2 t^2 + 2 b t + c`` in ``(0, 1)``, ``b = oc . d``, ``c = |oc|^2 - r^2``."""
+    u, v, dd = rays
+    b = row[0] + u * row[1] + v * row[2]
+    c = row[3]
+    disc = b * b - dd * c
+    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
+    near, far = -b - sq, -b + sq  # the roots times |d|^2 > 0
+    return (disc >= 0) & (((near > 0) & (near < dd)) | ((far > 0) & (far < dd)))
+
+
+def _culled_loop(test: Callable, rows: Callable, count: int, keep: Array, rays, blocked):
+    """``blocked | test(rows(j), rays)`` over the primitives ``j`` where ``keep``,
+    ``_RECT_GROUP`` per step, as many steps as needed (none when nothing is kept).
+
+    ``rows(j)`` (per-point numbers of primitive ``j``) is evaluated one step
+    ahead and carried: a loop-carried value is stored, where the same
+    computation inside the step would be fused into the test and repeated for
+    every ray.
+    """
+    group = _RECT_GROUP
+    n_groups = -(-count // group)
+    order = jnp.nonzero(keep, size=count, fill_value=0)[0]
+    n_keep = jnp.sum(keep)
+    # Kept primitives first, padded with the first kept one (a repeat gives
+    # the same answer again).
+    order = jnp.where(jnp.arange(count) < n_keep, order, order[0])
+    order = jnp.concatenate([order, jnp.full((group * (n_groups + 1) - count,), order[0])])
+
+    def group_rows(g):
+        return jnp.stack([rows(order[g * group + i]) for i in range(group)])
+
+    def step(g, carry):
+        blocked, current = carry
+        for i in range(group):
+            blocked = blocked | test(current[i], rays)
+        return blocked, group_rows(g + 1)
+
+    steps = (n_keep + group - 1) // group
+    blocked, _ = jax.lax.fori_loop(0, steps, step, (blocked, group_rows(0)))
+    return blocked
+
 
 def make(method: str, **options) -> FastIntersector:
     """The fast intersector for triangle ``method`` (what ``Settings(kernel="fast")`` uses).

@@ -8,9 +8,9 @@ drawn anew for every shaded point (``jittered=True``, §11.2). Each light has
 direct light is the sum over the lights of eq. 4 with shadows (eq. 14 with
 the full-power terms averaged).
 
-The grid's shadow rays are traced together: ``lax.map`` over groups of
-lights, ``vmap`` inside a group, so a chunk of pixels traces ``chunk x group``
-shadow rays at a time and memory stays bounded for any ``L``.
+The grid's shadow rays are traced per shaded point, all ``L`` at once (a
+bundle sharing the point as origin), a batch of points at a time, so memory
+stays bounded for any ``L`` (see :func:`grid_direct_light`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ import jax.numpy as jnp
 from . import sampling
 from ._types import Array
 from .scene import PointLight, SceneError, _pytree
+from .shading import spawn
 
-#: Shadow rays traced at once per light group (bounds memory, not results).
+#: Shadow rays traced at once: points per pass times ``L`` (bounds memory, not results).
 SHADOW_RAYS_PER_GROUP = 1 << 18
 
 
@@ -110,25 +111,137 @@ def light_positions(light: AreaLight, rng: RandomContext | None, n: int) -> Arra
 
 
 def grid_direct_light(scene, srf, intersector, rng: RandomContext | None, direct_light) -> Array:
-    """Sum over the grid of ``direct_light`` (eq. 4 with shadows) for ``(N, 3)`` points.
+    """Sum over the grid of eq. 4 with shadows (``direct_light``'s term) for ``(N, 3)`` points.
 
     ``direct_light(scene, srf, intersector)`` is the point-light function of
-    :mod:`jaxrt.shading`; it is applied to the same scene with its point light
-    replaced by each grid light in turn (vectorised over a group of lights).
-    A 1x1 uniform grid calls it once with the light at the centre, so it is
-    exactly the point light there.
+    :mod:`jaxrt.shading`. A 1x1 uniform grid calls it once with the light at
+    the centre, so it is exactly the point light there. Larger grids add, per
+    point and light, the same term ``direct_light`` computes (written out here
+    per component: ``P_l max(r_hat . n, 0) / (4 pi r^2)``, ``P_l = power / L``),
+    0 when the light's shadow segment is blocked; the segment starts where
+    ``direct_light`` starts it (:func:`jaxrt.shading.spawn`) and ends on the
+    light.
+
+    The ``L`` segments of a point share their origin and end on the light's
+    rectangle, so an intersector with ``occluded_to_rect`` (the fast kernel)
+    traces them as one bundle, and only against the primitives that may block
+    that point (``rect_candidates``; points with none are batched together
+    and trace nothing); another intersector traces them as ``N * L`` separate
+    segments, the same ones. Points go ``SHADOW_RAYS_PER_GROUP // L`` at a
+    time (``lax.map``), so memory stays bounded for any ``N`` and ``L``. A
+    point's terms are summed in a fixed pairwise order, the same with and
+    without shadows and in any batch, so images do not depend on chunking or
+    batching, and a shadowed point is never brighter than unshadowed.
     """
     light = scene.area_light
     n = srf.point.shape[0]
-    each = light.power / light.count
     if light.count == 1 and not light.jittered:
         return direct_light(scene.replace(light=PointLight(light.centre, light.power)), srf, intersector)
-    positions = light_positions(light, rng, n)  # (L, 3) or (N, L, 3)
-    positions = positions if positions.ndim == 2 else jnp.moveaxis(positions, 1, 0)  # (L, [N,] 3)
+    L = light.count
+    P = max(1, min(n, SHADOW_RAYS_PER_GROUP // L))  # points per pass
+    n_pass = -(-n // P)
+    pad = n_pass * P - n
 
-    def one(position):
-        return direct_light(scene.replace(light=PointLight(position, each)), srf, intersector)
+    def padded(a):  # (N, ...) -> (n_pass * P, ...), repeating the last point
+        a = jnp.broadcast_to(a, (n,) + jnp.shape(a)[1:])
+        return jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]) if pad else a
 
-    group = max(1, min(light.count, SHADOW_RAYS_PER_GROUP // max(n, 1)))
+    def passes(a):
+        return a.reshape((n_pass, P) + a.shape[1:])
+
+    if light.jittered:
+        if rng is None:
+            raise ValueError("a jittered light grid needs a RandomContext")
+        # sampling.uniform(seed, pixel, sample, depth, stream) hashes its
+        # arguments in turn; the first four are the point's, so that part is
+        # hashed once per point and only the stream (light) once per ray.
+        prefix = sampling.hash_ints(rng.seed, jnp.broadcast_to(rng.pixel, (n,)),
+                                    jnp.broadcast_to(rng.sample, (n,)), rng.depth)
+    else:
+        prefix = jnp.zeros((n,), jnp.uint32)
+    point, normal, prefix = padded(srf.point), padded(srf.normal), padded(prefix)
+    # The shadow segments start where direct_light starts them.
+    origin = spawn(point, normal, padded(srf.t), extent=padded(srf.extent))
+    rect = (light.corner, light.edge_u, light.edge_v)
+    bundled = intersector is not None and hasattr(intersector, "occluded_to_rect")
+    if bundled:
+        # Which primitives may shadow each point. Points with none go first,
+        # so most passes trace no shadow ray at all (see accel: a point's
+        # answer depends on the point alone, not on its pass).
+        cand = jax.lax.map(lambda o: intersector.rect_candidates(scene, o, rect), passes(origin))
+        cand = jnp.moveaxis(cand, 0, 1).reshape(cand.shape[1], n_pass * P)  # (W, N)
+        perm = _partition(jnp.any(cand != 0, 0))
+        point, normal, prefix, origin = (a[perm] for a in (point, normal, prefix, origin))
+        cand = cand[:, perm]
+    else:
+        cand = jnp.zeros((1, n_pass * P), jnp.uint32)
+
+    def one_pass(args):
+        point, normal, h, o, cand = args
+        u, v = _bundle_offsets(light, h)  # (P, L) each
+        c, eu, ev = rect
+        lx, ly, lz = (c[k] + u * eu[k] + v * ev[k] for k in range(3))  # as light_positions
+        # Eq. 4 (shading.direct_light) for every (point, light) pair, per component.
+        tx, ty, tz = lx - point[:, 0:1], ly - point[:, 1:2], lz - point[:, 2:3]
+        r2 = tx * tx + ty * ty + tz * tz
+        rs = jax.lax.rsqrt(r2)
+        cos = (tx * rs) * normal[:, 0:1] + (ty * rs) * normal[:, 1:2] + (tz * rs) * normal[:, 2:3]
+        g = jnp.maximum(cos, 0.0) / (4 * jnp.pi * r2)
+        if intersector is not None:
+            with jax.named_scope("shadow_rays"):
+                if bundled:
+                    blocked = intersector.occluded_to_rect(scene, o, rect, u, v, cand)
+                else:  # the same segments one by one
+                    d = jnp.stack([lx - o[:, 0:1], ly - o[:, 1:2], lz - o[:, 2:3]], -1).reshape(P * L, 3)
+                    o = jnp.broadcast_to(o[:, None], (P, L, 3)).reshape(P * L, 3)
+                    blocked = intersector.occluded(scene, o, d, jnp.ones((P * L,), d.dtype)).reshape(P, L)
+            g = jnp.where(blocked, 0.0, g)
+        return _pairwise_sum(g)
+
     with jax.named_scope("light_grid"):
-        return jax.lax.map(one, positions, batch_size=group).sum(0)
+        out = jax.lax.map(one_pass, tuple(passes(a) for a in (point, normal, prefix, origin)) + (
+            jnp.moveaxis(cand.reshape(cand.shape[0], n_pass, P), 1, 0),))
+    out = out.reshape(n_pass * P)
+    if bundled:
+        out = jnp.zeros_like(out).at[perm].set(out, unique_indices=True)
+    return (light.power / L) * out[:n, None]
+
+
+def _partition(flag: Array) -> Array:
+    """A permutation putting the ``False`` entries of ``flag (N,)`` first, each side in order."""
+    n = flag.shape[0]
+    f = flag.astype(jnp.int32)
+    before = jnp.cumsum(f) - f  # True entries before each
+    n_false = n - jnp.sum(f)
+    i = jnp.arange(n, dtype=jnp.int32)
+    dest = jnp.where(flag, n_false + before, i - before)
+    return jnp.zeros((n,), jnp.int32).at[dest].set(i, unique_indices=True)
+
+
+def _bundle_offsets(light: AreaLight, prefix: Array) -> tuple[Array, Array]:
+    """:func:`cell_offsets` for ``P`` points from their hash prefixes ``(P,)``:
+    ``u, v (P, L)``, the same numbers."""
+    i = jnp.arange(light.count)[None]
+    cx, cy = (i % light.nx).astype(jnp.float32), (i // light.nx).astype(jnp.float32)
+    if not light.jittered:
+        shape = (prefix.shape[0], light.count)
+        return jnp.broadcast_to((cx + 0.5) / light.nx, shape), jnp.broadcast_to((cy + 0.5) / light.ny, shape)
+
+    def draw(stream):  # == sampling.uniform(seed, pixel, sample, depth, stream)
+        bits = sampling.lowbias32(prefix[:, None] ^ stream.astype(jnp.uint32)) >> 8
+        # < 2**24, so as int32 the same value (XLA:CPU converts int32 to
+        # float natively, uint32 in several steps).
+        bits = jax.lax.bitcast_convert_type(bits, jnp.int32)
+        return bits.astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+
+    return (cx + draw(sampling.STREAM_LIGHT_X + 16 * i)) / light.nx, (cy + draw(sampling.STREAM_LIGHT_Y + 16 * i)) / light.ny
+
+
+def _pairwise_sum(x: Array) -> Array:
+    """Sum over axis 1 in a fixed pairwise order (independent of the other axes' sizes)."""
+    while x.shape[1] > 1:
+        if x.shape[1] % 2:
+            x = jnp.concatenate([x, jnp.zeros_like(x[:, :1])], 1)
+        h = x.shape[1] // 2
+        x = x[:, :h] + x[:, h:]
+    return x[:, 0]
