@@ -22,7 +22,8 @@ the CLI's ``--aa`` takes):
   smallest divisor of ``N`` that is at least ``sqrt(N)``, so ``16`` is 4x4,
   ``64`` 8x8, and the two non-square counts of the report are ``2`` = two
   cells side by side (1 row, 2 columns) and ``8`` = 2 rows of 4 columns.
-  Wider-than-tall cells suit the box's many vertical edges.
+  With more columns than rows the cells are narrower than tall, which pins
+  down the position of the box's many vertical edges best.
 * ``adaptive:D`` (the method §9.4 describes but the report did not build):
   rays at the pixel's corners; a cell whose corner intensities differ by more
   than ``contrast`` is cut into 4 and each quarter is treated the same way,
@@ -47,9 +48,9 @@ its screen shows). A step of ``h`` across a straight edge gives ``4 h``, so
 0.5 selects steps brighter than 1/8 of full scale.
 
 Work on the selected pixels is bounded: the flat indices of the selected
-pixels are listed in front of a frame-sized array (``jnp.nonzero`` with a
-static size), and a loop takes them in batches of a static size (``P``
-pixels, about ``chunk_size`` rays), as many batches as there are selected
+pixels are listed in front of a frame-sized array (:func:`compact`, a
+``jnp.nonzero`` with a static size), and a loop takes them in batches of a static size (``P``
+pixels, about :data:`BATCH_RAYS` rays), as many batches as there are selected
 pixels; the rest of the frame is never traced again and no selected pixel is
 dropped, whatever their number. Random positions come from the counter hash
 of :mod:`jaxrt.sampling` keyed by ``(seed, pixel, sample)``, so the image
@@ -84,6 +85,11 @@ ADAPTIVE_CONTRAST = 1.0 / 16.0
 SCHEMES = ("none", "uniform", "jittered", "adaptive")
 MAX_JITTERED = 4096
 MAX_DEPTH = 4
+#: The most rays one supersampling batch traces. The last batch of a pass is
+#: partly padding, and a batch's cost hardly depends on its size (65536 edge
+#: rays of fig. 17 took 47 ms in batches of 4096 and 49 ms in one batch), so
+#: small batches waste less.
+BATCH_RAYS = 4096
 
 #: ``trace(px, py, pixel, sample) -> (N, 3)``: colours of camera rays through
 #: continuous image positions ``px, py (N,)`` of pixels ``pixel (N,)``, with
@@ -304,17 +310,37 @@ class Stats(NamedTuple):
     rays: Array
 
 
-def batch_pixels(spec: AntiAliasing, chunk_size: int) -> int:
-    """Pixels per batch ``P``: about ``chunk_size`` new rays for uniform and jittered.
+def batch_rays(chunk_size: int) -> int:
+    """Rays traced together by the supersampling pass: ``chunk_size``, at most :data:`BATCH_RAYS`."""
+    return max(1, min(chunk_size, BATCH_RAYS))
 
-    Adaptive batches ``chunk_size / 4`` pixels (their corners are one chunk of
-    rays) and fewer for deep lattices, so that the lattice of colours held per
-    batch stays within 16 chunks of floats.
+
+def batch_pixels(spec: AntiAliasing, chunk_size: int) -> int:
+    """Pixels per batch ``P``: :func:`batch_rays` new rays for uniform and jittered.
+
+    Adaptive holds a lattice of ``(2^D + 1)^2`` points per pixel and traces
+    only the points it needs, compacted into batches of :func:`batch_rays`
+    rays; every level's last batch is partly padding, so it takes many pixels
+    at a time (lattices of 64 ray batches' worth of points, 262144 points or
+    4 MB by default), but not so many that the bookkeeping of a batch's
+    padding pixels costs more than the padding rays saved.
     """
     if spec.scheme == "adaptive":
-        n = (2**spec.depth + 1) ** 2
-        return max(1, min(chunk_size // 4, 16 * chunk_size // n))
-    return max(1, chunk_size // max(spec.rays_per_pixel, 1))
+        return max(1, 64 * batch_rays(chunk_size) // (2**spec.depth + 1) ** 2)
+    return max(1, batch_rays(chunk_size) // max(spec.rays_per_pixel, 1))
+
+
+def compact(mask: Array, size: int) -> Array:
+    """Indices of the True entries of ``mask (n,)`` in order, then ``n`` up to a static ``size >= n``.
+
+    ``jnp.nonzero(mask, size=size, fill_value=n)`` for ``size >= n``, at about
+    half its cost on XLA:CPU: one prefix sum (as an associative scan, which
+    compiles to far fewer passes than ``cumsum``'s) and one scatter.
+    """
+    n = mask.shape[0]
+    slot = jax.lax.associative_scan(jnp.add, mask.astype(jnp.int32)) - 1
+    slot = jnp.where(mask, slot, size)  # out of range: dropped
+    return jnp.full(size, n, jnp.int32).at[slot].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
 
 
 def _pixel_corners(pixel: Array, width: int) -> tuple[Array, Array]:
@@ -360,107 +386,128 @@ def supersample_pixels(
     return _average(own, colours.reshape(P, n, 3)), jnp.sum(valid, dtype=jnp.int32) * n
 
 
-class _Lattice(NamedTuple):
-    """Static index tables of adaptive sampling to depth ``D`` (NumPy, built once per depth).
+class _Level(NamedTuple):
+    """Static index tables (NumPy) of one step of adaptive sampling on a ``(2^D + 1)^2`` lattice.
 
     Lattice point ``(i, j)``, flat ``f = i N + j``, is at offset ``(j, i) / 2^D``
-    in the pixel. Step ``t`` of the loop traces the points that the cells cut
-    at step ``t - 1`` add (step 0: the 4 corners, added by the pixel itself),
-    then decides which cells of level ``t`` to cut. ``C`` is the most cells of
-    a level, ``4^(D-1)``; index ``C`` is a padding cell that is never cut.
+    in the pixel. Step ``t`` traces the points that the cells cut at step
+    ``t - 1`` add (step 0: the 4 corners, which the pixel itself adds), then
+    decides which of the ``4^t`` cells of level ``t`` to cut. Cells are
+    indexed row by row; index ``C`` of a cut array is a padding cell that is
+    never cut.
     """
 
-    owners: np.ndarray  # (D + 1, N*N, 2): the cells of the previous step that add point f
-    corners: np.ndarray  # (D + 1, C, 4): the corners of each cell of level t (padding at t = D)
-    parent: np.ndarray  # (D + 1, C): the cell of level t - 1 that contains it
-    real: np.ndarray  # (D + 1, C) bool: the cell exists (level t has 4^t cells)
+    points: np.ndarray  # (K,) flat lattice ids of the points new at this step
+    owners: np.ndarray  # (K, 2): the cells of step t - 1 that add each point (a midpoint has two)
+    corners: np.ndarray  # (4^t, 4): each cell's corners (empty at t = D)
+    parent: np.ndarray  # (4^t,): the cell of level t - 1 that holds it
 
 
-def _lattice(D: int) -> _Lattice:
+def _levels(D: int) -> list[_Level]:
     N, C = 2**D + 1, 4 ** (D - 1)
     f = lambda i, j: i * N + j  # noqa: E731
-    owners = np.full((D + 1, N * N, 2), C, np.int32)
-    corners = np.zeros((D + 1, C, 4), np.int32)
-    parent = np.zeros((D + 1, C), np.int32)
-    real = np.zeros((D + 1, C), bool)
-    for i, j in ((0, 0), (0, N - 1), (N - 1, 0), (N - 1, N - 1)):
-        owners[0, f(i, j), 0] = 0  # step 0: cell 0 stands for the pixel itself
-    for level in range(D):
-        s, h, n = 2 ** (D - level), 2 ** (D - level - 1), 2**level
-        for a in range(n):
-            for b in range(n):
-                c, i, j = a * n + b, a * s, b * s
-                corners[level, c] = (f(i, j), f(i, j + s), f(i + s, j), f(i + s, j + s))
-                parent[level, c] = (a // 2) * (n // 2) + b // 2 if level else 0
-                real[level, c] = True
-                for point in (f(i + h, j + h), f(i, j + h), f(i + s, j + h), f(i + h, j), f(i + h, j + s)):
-                    slot = 0 if owners[level + 1, point, 0] == C else 1
-                    owners[level + 1, point, slot] = c  # an edge midpoint has two cells
-    return _Lattice(owners, corners, parent, real)
+    centre = f(N // 2, N // 2)  # the pixel's own ray: known before step 0
+    added = [{f(0, 0): [0], f(0, N - 1): [0], f(N - 1, 0): [0], f(N - 1, N - 1): [0]}]
+    cells = []
+    for level in range(D + 1):
+        s, h, n = 2 ** max(D - level, 0), 2 ** max(D - level - 1, 0), 2**level
+        corners, parent, new = [], [], {}
+        if level < D:
+            for a in range(n):
+                for b in range(n):
+                    c, i, j = a * n + b, a * s, b * s
+                    corners.append((f(i, j), f(i, j + s), f(i + s, j), f(i + s, j + s)))
+                    parent.append((a // 2) * (n // 2) + b // 2 if level else 0)
+                    for point in (f(i + h, j + h), f(i, j + h), f(i + s, j + h), f(i + h, j), f(i + h, j + s)):
+                        if point != centre:
+                            new.setdefault(point, []).append(c)
+        cells.append((np.asarray(corners, np.int32).reshape(-1, 4), np.asarray(parent, np.int32)))
+        added.append(new)
+    levels = []
+    for t in range(D + 1):
+        points = sorted(added[t])
+        owners = np.full((len(points), 2), C, np.int32)
+        for k, point in enumerate(points):
+            owners[k, : len(added[t][point])] = added[t][point]
+        levels.append(_Level(np.asarray(points, np.int32), owners, *cells[t]))
+    return levels
 
 
 def _adaptive(spec: AntiAliasing, trace: Tracer, pixel, own, width, chunk_size, valid):
     """Adaptive subdivision on a ``(2^D + 1)^2`` lattice per pixel (see the module docstring).
 
-    One ``fori_loop`` over the ``D + 1`` steps with one call of ``trace``
-    inside, so the tracer is compiled once whatever the depth.
+    A ``fori_loop`` over the ``D + 1`` steps with one call of ``trace``
+    inside, so the tracer is compiled once whatever the depth; the
+    bookkeeping of each step (which points to trace, which cells to cut) is a
+    ``lax.switch`` branch with that step's own static shapes, so it costs
+    in proportion to the points and cells of that level, not the lattice.
     """
     D = spec.depth
     N, C = 2**D + 1, 4 ** (D - 1)
-    table = jax.tree.map(jnp.asarray, _lattice(D))
+    levels = _levels(D)
     P = pixel.shape[0]
     x0, y0 = _pixel_corners(pixel, width)
-    centre = (N // 2) * N + N // 2  # the pixel's own ray
     own_intensity = display_intensity(own)
-    total = P * N * N
-    R = min(chunk_size, total)
+    total = P * N * N  # flat lattice entries; `total` marks "no point"
+    R = min(batch_rays(chunk_size), P * max(len(lv.points) for lv in levels))
+    Q = max(P * len(lv.points) for lv in levels)
+    Q += -Q % R  # the ray list of any step, padded to whole batches
 
-    def trace_needed(need, value, intensity, rays):
-        """Trace the lattice points ``need (P, N*N)``, in batches of ``R`` rays; only those."""
-        order = jnp.nonzero(need.reshape(-1), size=total, fill_value=total)[0]
-        order = jnp.pad(order, (0, -total % R), constant_values=total)
-        count = jnp.sum(need, dtype=jnp.int32)
+    def to_trace(level: _Level):
+        def branch(cut):  # cut (P, C + 1) of the previous step -> flat lattice ids of the new points
+            K = len(level.points)
+            need = cut[:, level.owners[:, 0]] | cut[:, level.owners[:, 1]]  # (P, K)
+            m = compact(need.reshape(-1), Q)
+            p, k = m // K, m % K
+            ids = jnp.where(m < P * K, p * (N * N) + jnp.asarray(level.points)[jnp.minimum(k, K - 1)], total)
+            return ids, jnp.sum(need, dtype=jnp.int32)
+
+        return branch
+
+    def to_cut(level: _Level, first: bool):
+        def branch(intensity, cut):  # which cells of this level to cut: (P, C + 1)
+            if not len(level.corners):
+                return jnp.zeros_like(cut)
+            g = intensity.reshape(P, N * N)[:, level.corners]  # (P, 4^t, 4)
+            hi, lo = g.max(-1), g.min(-1)
+            if first:  # the pixel's own ray is free: it joins the first decision
+                hi, lo = jnp.maximum(hi, own_intensity[:, None]), jnp.minimum(lo, own_intensity[:, None])
+            new = cut[:, level.parent] & (hi - lo > spec.contrast)
+            return jnp.pad(new, ((0, 0), (0, C + 1 - new.shape[1])))
+
+        return branch
+
+    trace_branches = [to_trace(lv) for lv in levels]
+    cut_branches = [to_cut(lv, t == 0) for t, lv in enumerate(levels)]
+
+    def step(t, state):
+        value, intensity, cut, cuts, rays = state
+        ids, count = jax.lax.switch(t, trace_branches, cut)
 
         def batch(k, state):
             value, intensity = state
-            idx = jax.lax.dynamic_slice_in_dim(order, k * R, R)
+            idx = jax.lax.dynamic_slice_in_dim(ids, k * R, R)
             q = jnp.minimum(idx, total - 1)
             p, point = q // (N * N), q % (N * N)
             i, j = (point // N).astype(jnp.float32), (point % N).astype(jnp.float32)
             colour = trace(x0[p] + j / (N - 1), y0[p] + i / (N - 1), pixel[p], 1 + point)
-            p = jnp.where(idx < total, p, P)  # padding: out of range, dropped by the scatters
+            idx = jnp.where(idx < total, idx, total)  # padding: out of range, dropped by the scatters
             # Colours are held as differences from the pixel's own ray, so a
             # pixel whose points all agree with it keeps its value exactly.
-            value = value.at[p, point].set(colour - own[jnp.minimum(p, P - 1)], mode="drop")
-            intensity = intensity.at[p, point].set(display_intensity(colour), mode="drop")
+            value = value.at[idx].set(colour - own[p], mode="drop")
+            intensity = intensity.at[idx].set(display_intensity(colour), mode="drop")
             return value, intensity
 
         value, intensity = jax.lax.fori_loop(0, (count + R - 1) // R, batch, (value, intensity))
-        return value, intensity, rays + count
+        cut = jax.lax.switch(t, cut_branches, intensity, cut)
+        return value, intensity, cut, cuts.at[t].set(cut), rays + count
 
-    def step(t, state):
-        value, intensity, known, cut, cuts, rays = state
-        owners = table.owners[t]  # (N*N, 2)
-        need = (cut[:, owners[:, 0]] | cut[:, owners[:, 1]]) & ~known
-        value, intensity, rays = trace_needed(need, value, intensity, rays)
-        known = known | need
-        # Cells of level t: cut where their corners' intensities differ by more than `contrast`.
-        g = intensity[:, table.corners[t]]  # (P, C, 4)
-        first = t == 0  # the pixel's own ray is free: it joins the first decision
-        hi = jnp.maximum(g.max(-1), jnp.where(first, own_intensity, -jnp.inf)[:, None])
-        lo = jnp.minimum(g.min(-1), jnp.where(first, own_intensity, jnp.inf)[:, None])
-        new_cut = cut[:, table.parent[t]] & table.real[t] & (hi - lo > spec.contrast)
-        cut = jnp.pad(new_cut, ((0, 0), (0, 1)))  # column C: the padding cell
-        return value, intensity, known, cut, cuts.at[t].set(cut), rays
-
-    value = jnp.zeros((P, N * N, 3), jnp.float32)
-    intensity = jnp.zeros((P, N * N), jnp.float32).at[:, centre].set(own_intensity)
-    known = jnp.zeros((P, N * N), bool).at[:, centre].set(True)
+    centre = (N // 2) * N + N // 2
+    value = jnp.zeros((total, 3), jnp.float32)
+    intensity = jnp.zeros((P, N * N), jnp.float32).at[:, centre].set(own_intensity).reshape(-1)
     start = jnp.zeros((P, C + 1), bool).at[:, 0].set(valid)  # step 0: the pixel "cuts" itself
     cuts = jnp.zeros((D + 1, P, C + 1), bool)
-    value, _, _, _, cuts, rays = jax.lax.fori_loop(
-        0, D + 1, step, (value, intensity, known, start, cuts, jnp.int32(0))
-    )
+    value, _, _, cuts, rays = jax.lax.fori_loop(0, D + 1, step, (value, intensity, start, cuts, jnp.int32(0)))
 
     # A cell's value: the mean of its quarters if it was cut, else of its corners.
     value = value.reshape(P, N, N, 3)
@@ -506,8 +553,7 @@ def supersample(
         return (image, Stats(jnp.int32(0), jnp.int32(0))) if return_stats else image
     mask = select_pixels(image, spec) if mask is None else mask
     P = min(batch_pixels(spec, chunk_size), n)
-    order = jnp.nonzero(mask.reshape(-1), size=n, fill_value=n)[0]
-    order = jnp.pad(order, (0, -n % P), constant_values=n)
+    order = compact(mask.reshape(-1), n + -n % P)  # padded to whole batches
     count = jnp.sum(mask, dtype=jnp.int32)
 
     def batch(k, state):

@@ -244,7 +244,9 @@ def render_tiles(
     them, and because every tile runs the same executable the image is
     bit-identical whatever the device count. ``progress=None`` shows a tqdm
     bar for frames of more than four tiles. Ctrl-C raises
-    :class:`RenderInterrupted` with the finished tiles.
+    :class:`RenderInterrupted` with the finished tiles. With ``settings.aa``
+    the frame's edge pixels follow as a second queue of fixed-size batches
+    (:func:`_antialias_tiles`); Ctrl-C there stops without an image.
     """
     from collections import deque
 

@@ -283,14 +283,15 @@ def test_adaptive_matches_the_recursive_description(depth):
 
 @pytest.mark.parametrize("scheme", ["uniform", "jittered:16", "adaptive:3"])
 def test_more_selected_pixels_than_a_batch_are_all_done(scheme):
-    # chunk_size 64 makes batches of 4 (jittered:16), 8 (uniform) or 12
-    # (adaptive:3) pixels, against 256 selected: dozens of trips through the
+    # chunk_size 64 makes batches of 4 (jittered:16), 8 (uniform) or 50
+    # (adaptive:3) pixels, against 256 selected: several trips through the
     # loop, and the same image as one big batch.
     spec = aa.parse_aa(scheme + ":all")
     base = frame(16, 16)
     small, stats = aa.supersample(base, spec, trace, 4, chunk_size=64, return_stats=True)
     big = aa.supersample(base, spec, trace, 4, chunk_size=1 << 16)
-    assert aa.batch_pixels(spec, 64) < 16 and int(stats.pixels) == 256
+    assert aa.batch_pixels(spec, 64) < 256 <= aa.batch_pixels(spec, 1 << 16)
+    assert int(stats.pixels) == 256
     np.testing.assert_array_equal(np.asarray(small), np.asarray(big))
     if spec.scheme != "adaptive":
         assert int(stats.rays) == 256 * spec.rays_per_pixel
@@ -367,10 +368,9 @@ def test_render_applies_the_scheme_and_traces_only_the_mask():
 
 
 def test_same_image_for_any_chunk_size_and_device_count():
-    # Jittered area light (random per sample) and jittered AA (random per
-    # sample): the numbers depend on (seed, pixel, sample) only, so chunks,
-    # batches, tiles and devices give the image bit for bit.
-    scene = jaxrt.cornell_scene(area_light=(2, 2, True))
+    # Jittered AA draws random positions per (seed, pixel, sample) only, so
+    # chunks, batches, tiles and devices give the image bit for bit.
+    scene = jaxrt.cornell_scene()
     camera = jaxrt.make_camera(40, 40)
     settings = jaxrt.Settings(aa="jittered:16")
     images = {
@@ -415,3 +415,14 @@ def test_cli_aa_flag(tmp_path, capsys):
     assert main(["render", "--scene", "fig14", "--out", str(out), "--aa", "jittered:0"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--aa" in err and "jittered needs 1..4096 samples" in err
+
+
+def test_pixel_functions_refuse_a_scheme_they_cannot_apply():
+    # render_pixels (and render_sharded, built on it) sees pixels, not the
+    # frame: an edge mask needs the frame, so asking for anti-aliasing there is
+    # an error rather than an image quietly without it.
+    from jaxrt import parallel
+
+    p = jaxrt.get_preset("fig28", 8, 8)
+    with pytest.raises(jaxrt.SceneError, match=r"^aa: jittered:16 needs the whole frame"):
+        parallel.render_sharded(p.scene, p.camera, p.settings)

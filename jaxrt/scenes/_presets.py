@@ -300,8 +300,14 @@ MIRROR_FORWARD = 1.2
 MIRROR_TURN = -0.25
 
 
-def _fig17_scene():
-    return cornell_scene(spheres=True, materials={"short block": GLASS, "tall block": MIRROR, "wall sphere": MIRROR})
+def _fig17_with(view, aa):
+    """A figure builder: fig. 17's scene and settings (20 bounces) with ``aa``, through ``view(camera)``."""
+
+    def build(c):
+        scene, camera, settings = _fig17(c)
+        return scene, view(camera), settings.replace(aa=aa)
+
+    return build
 
 
 def _mirror_view(c):
@@ -314,12 +320,10 @@ for _name, _aa, _what in (
     ("fig24", "jittered:8", "jittered 8x (2 x 4 grid) anti-aliasing of edge pixels"),
     ("fig25", "jittered:16", "jittered 16x (4 x 4 grid) anti-aliasing of edge pixels"),
 ):
-    _figure(_name, f"fig17 zoomed in on the mirror, {_what} (report 9.4)")(
-        lambda c, aa=_aa: (_fig17_scene(), _mirror_view(c), SPECULAR.replace(aa=aa))
-    )
-_figure("fig27", "the whole fig17 scene, anti-aliasing off (report 9.4)")(lambda c: (_fig17_scene(), c, SPECULAR))
+    _figure(_name, f"fig17 zoomed in on the mirror, {_what} (report 9.4)")(_fig17_with(_mirror_view, _aa))
+_figure("fig27", "the whole fig17 scene, anti-aliasing off (report 9.4)")(_fig17_with(lambda c: c, "none"))
 _figure("fig28", "the whole fig17 scene, jittered 16x anti-aliasing of edge pixels (report 9.4)")(
-    lambda c: (_fig17_scene(), c, SPECULAR.replace(aa="jittered:16"))
+    _fig17_with(lambda c: c, "jittered:16")
 )
 
 
