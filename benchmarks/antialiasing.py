@@ -73,6 +73,19 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
+def source_state() -> str:
+    """The commit measured, and which jaxrt files differ from it (the tree is shared)."""
+    import subprocess
+
+    root = pathlib.Path(jaxrt.__file__).parent.parent
+    git = lambda *args: subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)  # noqa: E731
+    head = git("rev-parse", "--short", "HEAD")
+    if head.returncode:
+        return f"{root} (not a git checkout; {os.environ.get('JAXRT_SOURCE', 'commit unknown')})"
+    dirty = git("status", "--porcelain", "--", "jaxrt").stdout.split()[1::2]
+    return f"commit {head.stdout.strip()}" + (f", uncommitted changes in {', '.join(dirty)}" if dirty else "")
+
+
 def reference(preset, samples: int, fresh: bool) -> np.ndarray:
     folder = pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache") / "jaxrt" / "benchmarks"
     w, h = preset.camera.width, preset.camera.height
@@ -190,6 +203,7 @@ def main() -> None:
     parser.add_argument("--no-plot", action="store_true")
     args = parser.parse_args()
     header("Anti-aliasing: time against error (report §9)")
+    print(f"jaxrt: {source_state()}")
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     results = {}
     for view in args.views.split(","):
