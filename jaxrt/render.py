@@ -55,9 +55,10 @@ class Settings:
         while the ray tree fits) or ``"stochastic"`` (one branch drawn by
         weight, unbiased, ``spp`` paths per pixel).
       slots, spp: see ``branching``.
-      compact: after the first bounce trace only paths with a live ray, in
-        batches of this many paths, each batch looping until its own rays
-        end (0 traces every slot of every path at every bounce).
+      compact: after the first bounce trace only the live rays, depth by
+        depth, in large batches, for groups of at most this many paths (a
+        bound on the bounce loop's buffers: ``compact * slots`` rays); 0
+        traces every slot of every path at every bounce (the dense reference).
       early_exit: stop a chunk's bounce loop once all its rays have ended
         (``False`` runs all ``max_bounces`` iterations, which reverse-mode
         differentiation needs).
@@ -77,7 +78,7 @@ class Settings:
     branching: str = "tree"
     slots: int = 8
     spp: int = 1
-    compact: int = 64
+    compact: int = 16384
     early_exit: bool = True
     aa: AntiAliasing | str = AntiAliasing()
 

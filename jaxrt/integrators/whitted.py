@@ -245,6 +245,227 @@ def _bounces(scene, paths: Paths, settings, intersector, seed, rows: Array, k: i
     return accum + leftover[:, None] * scene.void, segments, depth_reached
 
 
+#: Rays traced together in the bounce loop (a static batch; the last of a
+#: depth is padded). Large enough that XLA's per-op costs are amortised.
+TRACE_BATCH = 4096
+
+
+def _aligned_take(rows_window: Array, avail, size: int) -> Array:
+    """How many of the next ``avail`` entries of a path-ordered list to take: all
+    of them if ``avail <= size``, else at most ``size`` ending at a path boundary.
+    ``rows_window (size + 1,)``: the path ids of the next ``size + 1`` entries.
+    (A path has at most ``slots <= size`` entries, so this always makes progress.)"""
+    j = jnp.arange(1, size + 1)
+    ends = rows_window[1:] != rows_window[:-1]  # entry j - 1 ends its path
+    return jnp.where(avail <= size, avail, jnp.max(jnp.where(ends, j, 0)))
+
+
+def _next_rays(ch: Children, rows, stream, valid, depth, mode: str, k: int, min_weight, branch_u):
+    """A batch's children as flat next-depth rays: ``(Pool fields, keep)``, ``c * B`` entries.
+
+    ``mode``: ``"single"`` (no glass_fresnel: at most one child), ``"stochastic"``
+    (one child drawn by weight, ``branch_u(rows, depth)`` its uniforms, given
+    the sum of both weights), ``"tree"`` (both children; per path the ``k``
+    heaviest of its children are kept).
+    """
+    if mode == "single":
+        ch = _single_child(ch)
+    elif mode == "stochastic":
+        w = ch.weight
+        total = w[:, 0] + w[:, 1]
+        pick = jnp.where(branch_u(rows, depth) * total < w[:, 0], 0, 1)
+        take = lambda a: jnp.take_along_axis(a, pick.reshape((-1, 1) + (1,) * (a.ndim - 2)), 1)  # noqa: E731
+        ch = Children(take(ch.origin), take(ch.direction), total[:, None], take(ch.inside))
+    c = ch.weight.shape[1]
+    flat = lambda a: a.reshape((-1,) + a.shape[2:])  # noqa: E731
+    row = jnp.repeat(jnp.where(valid, rows, -1), c)  # -1: no path
+    weight = flat(ch.weight)
+    alive = (weight >= jnp.maximum(min_weight, 1e-30)) & (row >= 0)
+    pool = _Pool(flat(ch.origin), flat(ch.direction), weight, flat(ch.inside), jnp.repeat(stream, c), row)
+    if mode != "tree":
+        return pool, alive
+    # More than k children in a path needs a choice: only a path with more
+    # than k // 2 rays can have that many, i.e. one whose id repeats k // 2
+    # entries on. Then rank each child among its path's (window of 2k - 1 on
+    # each side: a path has at most 2k children): the heaviest k stay, ties
+    # to the earlier child, as top_k would choose.
+    m = k // 2
+    need = jnp.any((rows[m:] == rows[: rows.shape[0] - m]) & valid[m:] & valid[: rows.shape[0] - m]) if m else True
+
+    def ranked(_):
+        w = jnp.where(alive, weight, -1.0)
+        D = 2 * k - 1
+        pad_r = jnp.concatenate([jnp.full((D,), -2, row.dtype), row, jnp.full((D,), -2, row.dtype)])
+        pad_w = jnp.concatenate([jnp.full((D,), -1.0), w, jnp.full((D,), -1.0)])
+        n = row.shape[0]
+        rank = jnp.zeros(n, jnp.int32)
+        for delta in range(1, D + 1):
+            before_r, before_w = pad_r[D - delta : D - delta + n], pad_w[D - delta : D - delta + n]
+            after_r, after_w = pad_r[D + delta : D + delta + n], pad_w[D + delta : D + delta + n]
+            rank += ((before_r == row) & (before_w >= w)).astype(jnp.int32)
+            rank += ((after_r == row) & (after_w > w)).astype(jnp.int32)
+        return alive & (rank < k)
+
+    return pool, jax.lax.cond(need, ranked, lambda _: alive, None)
+
+
+class _Pool(NamedTuple):
+    """Rays of the bounce loop, flat and ordered by path (a path's rays are contiguous)."""
+
+    origin: Array  # (C, 3)
+    direction: Array  # (C, 3)
+    weight: Array  # (C,)
+    inside: Array  # (C,) bool
+    stream: Array  # (C,) uint32
+    row: Array  # (C,) int32: the path (row of accum) the ray belongs to; -1 none
+
+
+#: Columns of a packed pool row: origin, direction, weight, inside, stream, row
+#: (the integers bit-cast): one gather and one store per batch instead of six.
+_POOL_COLUMNS = 10
+
+
+def _pack(p: _Pool) -> Array:
+    f = lambda x: jax.lax.bitcast_convert_type(x, jnp.float32)  # noqa: E731
+    return jnp.concatenate(
+        [p.origin, p.direction, p.weight[:, None], p.inside.astype(jnp.float32)[:, None],
+         f(p.stream)[:, None], f(p.row)[:, None]], 1)
+
+
+def _unpack(a: Array) -> _Pool:
+    return _Pool(a[:, 0:3], a[:, 3:6], a[:, 6], a[:, 7] > 0,
+                 jax.lax.bitcast_convert_type(a[:, 8], jnp.uint32), jax.lax.bitcast_convert_type(a[:, 9], jnp.int32))
+
+
+def _compaction(keep: Array) -> tuple[Array, Array]:
+    """``(order, count)``: the indices of the ``True`` entries of ``keep`` first, in order.
+
+    ``jnp.nonzero`` with a static size, written as an associative scan and one
+    scatter (XLA:CPU's cumulative sum is several times slower than the scan).
+    """
+    n = keep.shape[0]
+    k = keep.astype(jnp.int32)
+    before = jax.lax.associative_scan(jnp.add, k) - k
+    order = jnp.zeros(n, jnp.int32).at[jnp.where(keep, before, n)].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
+    return order, jnp.sum(k)
+
+
+def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: int, mode: str, branch_u,
+               accum, segments, depth_reached):
+    """Depths 1..max_bounces for the ``R`` paths of the chunk, one depth at a time.
+
+    ``ch0 (R, 2)``: the camera rays' children. The live rays of a depth form a
+    flat list ordered by path; each depth traces that list ``TRACE_BATCH``
+    rays at a time (a batch ends at a path boundary, so a path's children are
+    chosen within one batch), adds the contributions to their paths, and
+    appends the children that stay (per path the ``k`` heaviest, see
+    :func:`_next_rays`) to the next depth's list. The lists of two depths
+    share one buffer (two halves, by depth parity), updated in place. For a
+    bounded buffer, paths go in groups of ``settings.compact`` paths
+    (``compact * k`` rays at most), each running the depths on its own.
+
+    Work per depth follows the live rays, in large batches; nothing depends
+    on the batching: a ray's arithmetic is the same in any batch, a path's
+    children are chosen from its own rays only, and its contributions are
+    added in the same order (depth, then ray order). Returns ``accum,
+    segments, depth_reached`` updated, the void already added for rays still
+    alive after the last bounce.
+    """
+    R = accum.shape[0]
+    c = 1 if mode != "tree" else 2  # children per ray
+    P_g = min(settings.compact, R)  # paths per group
+    W = P_g * min(c, k)  # the group's depth-1 rays at most
+    B = max(2 * k, min(TRACE_BATCH, P_g * k))  # rays per trace batch
+    C = P_g * k + c * B  # one half of the buffer: a group's rays at any depth, and a batch's writes past them
+    # Depth 1's rays for the whole chunk: the camera rays' children, chosen.
+    first, keep = _next_rays(ch0, jnp.arange(R, dtype=jnp.int32), stream0, jnp.ones(R, bool), 0, mode, k,
+                             settings.min_weight, branch_u)
+    order, n_first = _compaction(keep)
+    first = _pack(jax.tree.map(lambda a: a[order], first))
+    first = jnp.concatenate([first, jnp.zeros((W + 1, _POOL_COLUMNS), jnp.float32)])
+    first_row = jnp.where(jnp.arange(first.shape[0]) < n_first, _unpack(first).row, -1)
+    buf = jnp.zeros((2 * C, _POOL_COLUMNS), jnp.float32)
+
+    def fetch(buf, read, start, n):
+        """The next batch of the list in ``buf`` at ``read``: ``(rays, how many to take)``."""
+        window = jax.lax.dynamic_slice_in_dim(buf, read + start, B + 1)
+        rays = _unpack(window)
+        return rays, _aligned_take(rays.row, n - start, B)
+
+    def one_depth(carry):
+        depth, n, buf, accum, segments, depth_reached = carry
+        read = (depth % 2) * C
+        write_at = C - read
+
+        def write(buf, accum, pending):
+            """Add a batch's contributions to its paths; store its kept children (compacted)."""
+            contribution, drop, nxt, order, offset = pending
+            accum = accum.at[drop].add(contribution, mode="drop")
+            buf = jax.lax.dynamic_update_slice_in_dim(
+                buf, _pack(jax.tree.map(lambda a: a[order], nxt)), write_at + offset, 0)
+            return buf, accum
+
+        def one_batch(carry):
+            start, n_next, buf, accum, segments, depth_reached, rays, take, pending = carry
+            # The previous batch's results, carried here so that XLA stores
+            # them: scattered or gathered in the step that computes them, the
+            # shading arithmetic was fused into the (unvectorised) scatter and
+            # gather loops, once per element and column.
+            buf, accum = write(buf, accum, pending)
+            rays = jax.tree.map(lambda a: a[:B], rays)
+            valid = jnp.arange(B) < take
+            paths = Paths(rays.origin, rays.direction, rays.weight, rays.inside, valid, rays.stream)
+            contribution, ch = _shade(scene, paths, settings, intersector, seed, depth)
+            drop = jnp.where(valid, rays.row, R)  # invalid entries are dropped by the scatters
+            segments = segments.at[drop].add(1, mode="drop")
+            depth_reached = depth_reached.at[drop].max(depth, mode="drop")
+            nxt, keep = _next_rays(ch, rays.row, rays.stream, valid, depth, mode, k, settings.min_weight, branch_u)
+            order, kept = _compaction(keep)
+            # The next batch is read after this step's write (from the other
+            # half): reading before it would make XLA copy the buffer.
+            start = start + take
+            rays, take = fetch(buf, read, start, n)
+            pending = (contribution, drop, nxt, order, n_next)
+            return start, n_next + kept, buf, accum, segments, depth_reached, rays, take, pending
+
+        rays, take = fetch(buf, read, 0, n)
+        nothing = (jnp.zeros((B, 3)), jnp.full((B,), R, jnp.int32), _Pool(jnp.zeros((c * B, 3)), jnp.zeros((c * B, 3)), jnp.zeros(c * B), jnp.zeros(c * B, bool),
+                         jnp.zeros(c * B, jnp.uint32), jnp.full(c * B, -1, jnp.int32)),
+                   jnp.zeros(c * B, jnp.int32), jnp.int32(0))
+        c0 = (jnp.int32(0), jnp.int32(0), buf, accum, segments, depth_reached, rays, take, nothing)
+        carry = jax.lax.while_loop(lambda c: c[0] < n, one_batch, c0)
+        _, n_next, buf, accum, segments, depth_reached, _, _, pending = carry
+        buf, accum = write(buf, accum, pending)
+        return depth + 1, n_next, buf, accum, segments, depth_reached
+
+    def one_group(carry):
+        g_start, buf, accum, segments, depth_reached = carry
+        # The next P_g paths: up to the entry where path P_g + 1 starts.
+        rows_window = jax.lax.dynamic_slice_in_dim(first_row, g_start, W + 1)
+        starts = (rows_window[1:] != rows_window[:-1]).astype(jnp.int32)
+        avail = n_first - g_start
+        paths_before = 1 + jax.lax.associative_scan(jnp.add, starts)  # paths in entries [0, j]
+        take = jnp.where(avail <= W, avail, 1 + jnp.argmax(paths_before > P_g)).astype(jnp.int32)
+        group = jax.lax.dynamic_slice_in_dim(first, g_start, W)
+        buf = jax.lax.dynamic_update_slice_in_dim(buf, group, C, 0)  # depth 1 reads half 1
+        carry = (jnp.int32(1), take, buf, accum, segments, depth_reached)
+        if settings.early_exit:
+            carry = jax.lax.while_loop(lambda c: (c[0] <= settings.max_bounces) & (c[1] > 0), one_depth, carry)
+        else:
+            carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: one_depth(c), carry)
+        depth, n, buf, accum, segments, depth_reached = carry
+        # Past max_bounces: the void, weighted by what is still alive.
+        read = (depth % 2) * C
+        left = _unpack(jax.lax.dynamic_slice_in_dim(buf, read, C))
+        drop = jnp.where(jnp.arange(C) < n, left.row, R)
+        accum = accum.at[drop].add(left.weight[:, None] * scene.void, mode="drop")
+        return g_start + take, buf, accum, segments, depth_reached
+
+    carry = (jnp.int32(0), buf, accum, segments, depth_reached)
+    _, _, accum, segments, depth_reached = jax.lax.while_loop(lambda c: c[0] < n_first, one_group, carry)
+    return accum, segments, depth_reached
+
+
 def radiance(
     scene, o: Array, d: Array, settings, intersector, pixel: Array, seed, return_stats=False, sample_base=0
 ):
@@ -294,34 +515,20 @@ def radiance(
     if settings.max_bounces == 0:  # a continuing ray ends in the void
         accum = accum + ch.weight.sum(1)[:, None] * scene.void
     else:
-        all_rows = jnp.arange(n_paths)
-        paths = select(ch, 0, all_rows, stream)  # (n_paths * K,) slots
         if not settings.compact:  # every path, every bounce
+            all_rows = jnp.arange(n_paths)
+            paths = select(ch, 0, all_rows, stream)  # (n_paths * K,) slots
             a, sg, dp = _bounces(scene, paths, settings, intersector, seed, all_rows, K, select)
             accum, segments, depth_reached = accum + a, segments + sg, jnp.maximum(depth_reached, dp)
         else:
-            B = min(settings.compact, n_paths)
-            live = paths.alive.reshape(n_paths, K).any(1)
-            order = jnp.nonzero(live, size=n_paths, fill_value=n_paths)[0]  # live paths first
-            per_row = jax.tree.map(lambda x: x.reshape((n_paths, K) + x.shape[1:]), paths)
+            mode = "single" if not splits else ("stochastic" if stochastic else "tree")
 
-            def batch(b, carry):
-                accum, segments, depth_reached = carry
-                rows = jax.lax.dynamic_slice_in_dim(order, b * B, B)
-                valid = rows < n_paths
-                r = jnp.minimum(rows, n_paths - 1)
-                sub = jax.tree.map(lambda x: x[r].reshape((B * K,) + x.shape[2:]), per_row)
-                sub = sub._replace(alive=sub.alive & jnp.repeat(valid, K))
-                a, sg, dp = _bounces(scene, sub, settings, intersector, seed, r, K, select)
-                return (
-                    accum.at[rows].add(a, mode="drop"),
-                    segments.at[rows].add(sg, mode="drop"),
-                    depth_reached.at[rows].max(dp, mode="drop"),
-                )
+            def branch_u(rows, depth):
+                r = jnp.maximum(rows, 0)
+                return sampling.uniform(seed, pix[r], sample[r], depth, sampling.STREAM_BRANCH)
 
-            n_batches = (jnp.sum(live) + B - 1) // B
-            accum, segments, depth_reached = jax.lax.fori_loop(
-                0, n_batches, batch, (accum, segments, depth_reached)
+            accum, segments, depth_reached = _wavefront(
+                scene, ch, stream, settings, intersector, seed, K, mode, branch_u, accum, segments, depth_reached
             )
 
     colour = accum.reshape(N, S, 3).mean(1)
