@@ -381,9 +381,8 @@ def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: in
     first, keep = _next_rays(ch0, jnp.arange(R, dtype=jnp.int32), stream0, jnp.ones(R, bool), 0, mode, k,
                              settings.min_weight, branch_u)
     order, n_first = _compaction(keep)
-    first = _pack(jax.tree.map(lambda a: a[order], first))
-    first = jnp.concatenate([first, jnp.zeros((W + 1, _POOL_COLUMNS), jnp.float32)])
-    first_row = jnp.where(jnp.arange(first.shape[0]) < n_first, _unpack(first).row, -1)
+    order = jnp.concatenate([order, jnp.zeros((W + 1,), order.dtype)])
+    first_row = jnp.where(jnp.arange(order.shape[0]) < n_first, first.row[order], -1)
     buf = jnp.zeros((2 * C, _POOL_COLUMNS), jnp.float32)
 
     def fetch(buf, read, start, n):
@@ -446,7 +445,9 @@ def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: in
         avail = n_first - g_start
         paths_before = 1 + jax.lax.associative_scan(jnp.add, starts)  # paths in entries [0, j]
         take = jnp.where(avail <= W, avail, 1 + jnp.argmax(paths_before > P_g)).astype(jnp.int32)
-        group = jax.lax.dynamic_slice_in_dim(first, g_start, W)
+        # ``first`` is an operand of the loop, so XLA stores it; gathered here
+        # (next to the shading, the gather recomputed the children per column).
+        group = _pack(jax.tree.map(lambda a: a[jax.lax.dynamic_slice_in_dim(order, g_start, W)], first))
         buf = jax.lax.dynamic_update_slice_in_dim(buf, group, C, 0)  # depth 1 reads half 1
         carry = (jnp.int32(1), take, buf, accum, segments, depth_reached)
         if settings.early_exit:
