@@ -82,8 +82,27 @@ class Stats(NamedTuple):
     segments: Array  # (N,) int32
 
 
+class Child(NamedTuple):
+    """One child per ray (the reflected or the refracted one), ``(M, ...)``."""
+
+    origin: Array
+    direction: Array
+    weight: Array
+    inside: Array
+
+
 def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
     """One bounce for rays ``p`` (all treated as live): ``(contribution (M, 3), Children)``."""
+    contribution, refl, refr = _shade_split(scene, p, settings, intersector, seed, depth)
+    return contribution, Children(*(jnp.stack([a, b], 1) for a, b in zip(refl, refr)))
+
+
+def _shade_split(scene, p: Paths, settings, intersector, seed=0, depth=0):
+    """:func:`_shade` with the two children apart: ``(contribution, reflected, refracted)``.
+
+    (Stacked into ``(M, 2, 3)``, XLA:CPU assembles the children in an
+    unvectorised concatenation that recomputes each component's arithmetic.)
+    """
     mats = scene.materials
     srf = surface(scene, p.origin, p.direction, intersector.closest(scene, p.origin, p.direction))
     m = srf.material
@@ -112,12 +131,8 @@ def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
     refl_org = spawn(srf.point, srf.normal, srf.t, +1, srf.extent)
     zero = jnp.zeros_like(w)
     if not mats.has(*REFRACTIVE_KINDS):  # static: no refraction code at all
-        return contribution, Children(
-            refl_org[:, None].repeat(2, 1),
-            refl_dir[:, None].repeat(2, 1),
-            jnp.stack([w * refl_w, zero], 1),
-            jnp.stack([p.inside, p.inside], 1),
-        )
+        refl = Child(refl_org, refl_dir, w * refl_w, p.inside)
+        return contribution, refl, Child(refl_org, refl_dir, zero, p.inside)
 
     with jax.named_scope("refraction"):
         ori = optics.orient(p.direction, srf.geometric_normal, mats.ior[m])
@@ -138,12 +153,7 @@ def _shade(scene, p: Paths, settings, intersector, seed=0, depth=0):
             refr_w = jnp.where(is_fresnel, T * (1.0 - loss), refr_w)
             refl_w = jnp.where(is_fresnel, 1.0 - T, refl_w)
         inside_after = jnp.where(is_glass | kind("glass_fresnel"), ori.entering, p.inside)
-    return contribution, Children(
-        jnp.stack([refl_org, refr_org], 1),
-        jnp.stack([refl_dir, refr_dir], 1),
-        jnp.stack([w * refl_w, w * refr_w], 1),
-        jnp.stack([p.inside, inside_after], 1),
-    )
+    return contribution, Child(refl_org, refl_dir, w * refl_w, p.inside), Child(refr_org, refr_dir, w * refr_w, inside_after)
 
 
 def _shade_live(scene, p: Paths, settings, intersector, seed, depth, capacity: int):
@@ -260,30 +270,38 @@ def _aligned_take(rows_window: Array, avail, size: int) -> Array:
     return jnp.where(avail <= size, avail, jnp.max(jnp.where(ends, j, 0)))
 
 
-def _next_rays(ch: Children, rows, stream, valid, depth, mode: str, k: int, min_weight, branch_u):
-    """A batch's children as flat next-depth rays: ``(Pool fields, keep)``, ``c * B`` entries.
+def _next_rays(pair, rows, valid, depth, mode: str, k: int, min_weight, branch_u):
+    """A batch's children as next-depth candidates: ``(chosen, keep)``.
 
+    ``pair = (reflected, refracted)`` :class:`Child` of the batch's ``B`` rays.
     ``mode``: ``"single"`` (no glass_fresnel: at most one child), ``"stochastic"``
     (one child drawn by weight, ``branch_u(rows, depth)`` its uniforms, given
     the sum of both weights), ``"tree"`` (both children; per path the ``k``
-    heaviest of its children are kept).
+    heaviest of its children are kept). ``chosen`` is a :class:`Child` of
+    ``c * B`` children in path order (``c = 2`` for ``"tree"``: child ``2 i + b``
+    is ray ``i``'s ``b``-th) given as ``(fields, c)`` for :func:`_take`,
+    ``keep (c * B,)`` says which go on.
     """
+    refl, refr = pair
     if mode == "single":
-        ch = _single_child(ch)
+        one = refl.weight > 0
+        pick = lambda a, b: jnp.where(one.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        chosen = Child(*(pick(a, b) for a, b in zip(refl, refr)))._replace(weight=refl.weight + refr.weight)
+        c = 1
     elif mode == "stochastic":
-        w = ch.weight
-        total = w[:, 0] + w[:, 1]
-        pick = jnp.where(branch_u(rows, depth) * total < w[:, 0], 0, 1)
-        take = lambda a: jnp.take_along_axis(a, pick.reshape((-1, 1) + (1,) * (a.ndim - 2)), 1)  # noqa: E731
-        ch = Children(take(ch.origin), take(ch.direction), total[:, None], take(ch.inside))
-    c = ch.weight.shape[1]
-    flat = lambda a: a.reshape((-1,) + a.shape[2:])  # noqa: E731
+        total = refl.weight + refr.weight
+        one = branch_u(rows, depth) * total < refl.weight
+        pick = lambda a, b: jnp.where(one.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        chosen = Child(*(pick(a, b) for a, b in zip(refl, refr)))._replace(weight=total)
+        c = 1
+    else:
+        chosen = pair
+        c = 2
+    weight = chosen.weight if c == 1 else jnp.stack([refl.weight, refr.weight], 1).reshape(-1)
     row = jnp.repeat(jnp.where(valid, rows, -1), c)  # -1: no path
-    weight = flat(ch.weight)
     alive = (weight >= jnp.maximum(min_weight, 1e-30)) & (row >= 0)
-    pool = _Pool(flat(ch.origin), flat(ch.direction), weight, flat(ch.inside), jnp.repeat(stream, c), row)
     if mode != "tree":
-        return pool, alive
+        return (chosen, c), alive
     # More than k children in a path needs a choice: only a path with more
     # than k // 2 rays can have that many, i.e. one whose id repeats k // 2
     # entries on. Then rank each child among its path's (window of 2k - 1 on
@@ -306,7 +324,20 @@ def _next_rays(ch: Children, rows, stream, valid, depth, mode: str, k: int, min_
             rank += ((after_r == row) & (after_w > w)).astype(jnp.int32)
         return alive & (rank < k)
 
-    return pool, jax.lax.cond(need, ranked, lambda _: alive, None)
+    return (chosen, c), jax.lax.cond(need, ranked, lambda _: alive, None)
+
+
+def _take(chosen, rows, stream, order) -> "_Pool":
+    """The candidates ``order`` (indices into :func:`_next_rays`' path order) as pool rays."""
+    fields, c = chosen
+    i = order // c
+    if c == 1:
+        child = Child(*(a[i] for a in fields))
+    else:
+        refl, refr = fields
+        second = (order % 2 == 1)
+        child = Child(*(jnp.where(second.reshape((-1,) + (1,) * (a.ndim - 1)), b[i], a[i]) for a, b in zip(refl, refr)))
+    return _Pool(child.origin, child.direction, child.weight, child.inside, stream[i], rows[i])
 
 
 class _Pool(NamedTuple):
@@ -350,11 +381,11 @@ def _compaction(keep: Array) -> tuple[Array, Array]:
     return order, jnp.sum(k)
 
 
-def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: int, mode: str, branch_u,
+def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: str, branch_u,
                accum, segments, depth_reached):
     """Depths 1..max_bounces for the ``R`` paths of the chunk, one depth at a time.
 
-    ``ch0 (R, 2)``: the camera rays' children. The live rays of a depth form a
+    ``ch0``: the camera rays' children, ``(reflected, refracted)``. The live rays of a depth form a
     flat list ordered by path; each depth traces that list ``TRACE_BATCH``
     rays at a time (a batch ends at a path boundary, so a path's children are
     chosen within one batch), adds the contributions to their paths, and
@@ -378,11 +409,11 @@ def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: in
     B = max(2 * k, min(TRACE_BATCH, P_g * k))  # rays per trace batch
     C = P_g * k + c * B  # one half of the buffer: a group's rays at any depth, and a batch's writes past them
     # Depth 1's rays for the whole chunk: the camera rays' children, chosen.
-    first, keep = _next_rays(ch0, jnp.arange(R, dtype=jnp.int32), stream0, jnp.ones(R, bool), 0, mode, k,
-                             settings.min_weight, branch_u)
+    rows0 = jnp.arange(R, dtype=jnp.int32)
+    first, keep = _next_rays(ch0, rows0, jnp.ones(R, bool), 0, mode, k, settings.min_weight, branch_u)
     order, n_first = _compaction(keep)
     order = jnp.concatenate([order, jnp.zeros((W + 1,), order.dtype)])
-    first_row = jnp.where(jnp.arange(order.shape[0]) < n_first, first.row[order], -1)
+    first_row = jnp.where(jnp.arange(order.shape[0]) < n_first, order // first[1], -1)
     buf = jnp.zeros((2 * C, _POOL_COLUMNS), jnp.float32)
 
     def fetch(buf, read, start, n):
@@ -398,10 +429,10 @@ def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: in
 
         def write(buf, accum, pending):
             """Add a batch's contributions to its paths; store its kept children (compacted)."""
-            contribution, drop, nxt, order, offset = pending
+            contribution, drop, nxt, rows, stream, order, offset = pending
             accum = accum.at[drop].add(contribution, mode="drop")
             buf = jax.lax.dynamic_update_slice_in_dim(
-                buf, _pack(jax.tree.map(lambda a: a[order], nxt)), write_at + offset, 0)
+                buf, _pack(_take((nxt, c), rows, stream, order)), write_at + offset, 0)
             return buf, accum
 
         def one_batch(carry):
@@ -414,23 +445,23 @@ def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: in
             rays = jax.tree.map(lambda a: a[:B], rays)
             valid = jnp.arange(B) < take
             paths = Paths(rays.origin, rays.direction, rays.weight, rays.inside, valid, rays.stream)
-            contribution, ch = _shade(scene, paths, settings, intersector, seed, depth)
+            contribution, refl, refr = _shade_split(scene, paths, settings, intersector, seed, depth)
             drop = jnp.where(valid, rays.row, R)  # invalid entries are dropped by the scatters
             segments = segments.at[drop].add(1, mode="drop")
             depth_reached = depth_reached.at[drop].max(depth, mode="drop")
-            nxt, keep = _next_rays(ch, rays.row, rays.stream, valid, depth, mode, k, settings.min_weight, branch_u)
+            nxt, keep = _next_rays((refl, refr), rays.row, valid, depth, mode, k, settings.min_weight, branch_u)
             order, kept = _compaction(keep)
             # The next batch is read after this step's write (from the other
             # half): reading before it would make XLA copy the buffer.
+            pending = (contribution, drop, nxt[0], rays.row, rays.stream, order, n_next)
             start = start + take
             rays, take = fetch(buf, read, start, n)
-            pending = (contribution, drop, nxt, order, n_next)
             return start, n_next + kept, buf, accum, segments, depth_reached, rays, take, pending
 
         rays, take = fetch(buf, read, 0, n)
-        nothing = (jnp.zeros((B, 3)), jnp.full((B,), R, jnp.int32), _Pool(jnp.zeros((c * B, 3)), jnp.zeros((c * B, 3)), jnp.zeros(c * B), jnp.zeros(c * B, bool),
-                         jnp.zeros(c * B, jnp.uint32), jnp.full(c * B, -1, jnp.int32)),
-                   jnp.zeros(c * B, jnp.int32), jnp.int32(0))
+        none = Child(jnp.zeros((B, 3)), jnp.zeros((B, 3)), jnp.zeros(B), jnp.zeros(B, bool))
+        nothing = (jnp.zeros((B, 3)), jnp.full((B,), R, jnp.int32), (none, none) if c == 2 else none,
+                   jnp.full((B,), -1, jnp.int32), jnp.zeros((B,), jnp.uint32), jnp.zeros(c * B, jnp.int32), jnp.int32(0))
         c0 = (jnp.int32(0), jnp.int32(0), buf, accum, segments, depth_reached, rays, take, nothing)
         carry = jax.lax.while_loop(lambda c: c[0] < n, one_batch, c0)
         _, n_next, buf, accum, segments, depth_reached, _, _, pending = carry
@@ -447,7 +478,7 @@ def _wavefront(scene, ch0: Children, stream0, settings, intersector, seed, k: in
         take = jnp.where(avail <= W, avail, 1 + jnp.argmax(paths_before > P_g)).astype(jnp.int32)
         # ``first`` is an operand of the loop, so XLA stores it; gathered here
         # (next to the shading, the gather recomputed the children per column).
-        group = _pack(jax.tree.map(lambda a: a[jax.lax.dynamic_slice_in_dim(order, g_start, W)], first))
+        group = _pack(_take(first, rows0, stream0, jax.lax.dynamic_slice_in_dim(order, g_start, W)))
         buf = jax.lax.dynamic_update_slice_in_dim(buf, group, C, 0)  # depth 1 reads half 1
         carry = (jnp.int32(1), take, buf, accum, segments, depth_reached)
         if settings.early_exit:
@@ -509,7 +540,8 @@ def radiance(
         return _select(ch, row_stream, settings.min_weight, n_rows, K)
 
     # Depth 0: every camera ray is live.
-    contribution, ch = _shade(scene, start, settings, intersector, seed, 0)
+    contribution, refl, refr = _shade_split(scene, start, settings, intersector, seed, 0)
+    ch = Children(*(jnp.stack([a, b], 1) for a, b in zip(refl, refr)))
     accum = contribution
     segments = jnp.ones((n_paths,), jnp.int32)
     depth_reached = jnp.zeros((n_paths,), jnp.int32)
@@ -529,7 +561,8 @@ def radiance(
                 return sampling.uniform(seed, pix[r], sample[r], depth, sampling.STREAM_BRANCH)
 
             accum, segments, depth_reached = _wavefront(
-                scene, ch, stream, settings, intersector, seed, K, mode, branch_u, accum, segments, depth_reached
+                scene, (refl, refr), stream, settings, intersector, seed, K, mode, branch_u, accum, segments,
+                depth_reached
             )
 
     colour = accum.reshape(N, S, 3).mean(1)
