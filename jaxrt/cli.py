@@ -167,8 +167,12 @@ def _render(args) -> int:
         image = stop.image.copy()
         image[~stop.done] = UNFINISHED
         path = io.save_image(args.out, image)
-        print(f"jaxrt: interrupted: {int(stop.done.sum())} of {stop.done.size} pixels rendered, "
-              f"the rest are magenta -> {path}", file=sys.stderr)
+        if stop.done.all():
+            print(f"jaxrt: interrupted during anti-aliasing: {int(stop.unsmoothed.sum())} edge pixels keep "
+                  f"their one-ray colour -> {path}", file=sys.stderr)
+        else:
+            print(f"jaxrt: interrupted: {int(stop.done.sum())} of {stop.done.size} pixels rendered, "
+                  f"the rest are magenta -> {path}", file=sys.stderr)
         return 130
     seconds = time.perf_counter() - start
     path = io.save_image(args.out, image)

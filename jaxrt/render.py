@@ -16,6 +16,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import antialias
 from ._types import Array, Image
@@ -207,9 +208,9 @@ render._cache_size = _render_jit._cache_size  # compilation counting, as on a ji
 
 
 @jax.jit(static_argnames=("settings", "size"))
-def _render_tile(scene, camera, settings, start, size, seed):
+def _render_tile(scene, camera, settings, start, stride, size, seed):
     n = camera.width * camera.height
-    ids = jnp.minimum(start + jnp.arange(size, dtype=jnp.int32), n - 1)
+    ids = jnp.minimum(start + stride * jnp.arange(size, dtype=jnp.int32), n - 1)
     seed = jnp.asarray(seed, jnp.uint32)
     return _chunked(lambda i: render_pixels(scene, camera, settings, ids[i], seed), size, settings.chunk_size)
 
@@ -218,12 +219,16 @@ class RenderInterrupted(KeyboardInterrupt):
     """Ctrl-C during :func:`render_tiles`: carries the finished part.
 
     ``image (H, W, 3)`` holds every finished tile; ``done (H, W)`` is True
-    where the pixel was rendered.
+    where the pixel was rendered. Stopped during anti-aliasing, every pixel
+    is done and ``unsmoothed (H, W)`` marks the edge pixels still waiting
+    for their extra samples (they hold their one-ray colour); otherwise it
+    is all False.
     """
 
-    def __init__(self, image, done):
+    def __init__(self, image, done, unsmoothed=None):
         super().__init__("render interrupted")
         self.image, self.done = image, done
+        self.unsmoothed = np.zeros(done.shape, bool) if unsmoothed is None else unsmoothed
 
 
 def render_tiles(
@@ -238,20 +243,20 @@ def render_tiles(
 ) -> Image:
     """``render_image`` tile by tile from Python: progress, devices, clean interruption.
 
-    Every tile has the same static size, so one executable serves them all
-    (the last tile is padded). Tiles are dealt round-robin to ``devices``
-    (default: the first device), the report's work queue: each device takes
-    every D-th tile, so costly regions (mirrors, glass) spread over all of
-    them, and because every tile runs the same executable the image is
-    bit-identical whatever the device count. ``progress=None`` shows a tqdm
-    bar for frames of more than four tiles. Ctrl-C raises
-    :class:`RenderInterrupted` with the finished tiles. With ``settings.aa``
-    the frame's edge pixels follow as a second queue of fixed-size batches
-    (:func:`_antialias_tiles`); Ctrl-C there stops without an image.
+    Tile ``k`` of ``T`` holds pixels ``k, k + T, k + 2T, ...``: pixels are
+    dealt to tiles like cards, so every tile holds its share of the costly
+    regions (mirrors, glass) and tiles cost about the same. Tiles have one
+    static size (``ceil(n / T)``, the last padded), so one executable serves
+    them all, and there are at least as many tiles as ``devices`` (default:
+    the first device). Each device takes the next tile as soon as it is free
+    (:func:`_work_queue`, the report's work queue); since which device ran a
+    tile does not change it, the image is bit-identical whatever the device
+    count. ``progress=None`` shows a tqdm bar for frames of more than four
+    tiles. Ctrl-C raises :class:`RenderInterrupted` with the finished tiles.
+    With ``settings.aa`` the frame's edge pixels follow as a second queue of
+    fixed-size batches (:func:`_antialias_tiles`); Ctrl-C there gives the
+    whole frame, with the edge pixels not yet supersampled marked.
     """
-    from collections import deque
-
-    import numpy as np
     from tqdm.auto import tqdm
 
     if settings.aa.enabled:  # the frame tile by tile, then its edge pixels batch by batch
@@ -260,42 +265,104 @@ def render_tiles(
         return _antialias_tiles(scene, camera, settings, frame, seed, devices, progress)
     devices = list(devices) if devices else jax.devices()[:1]
     n = camera.width * camera.height
-    tile_size = min(tile_size, n)
-    n_tiles = math.ceil(n / tile_size)
+    # Tile k holds pixels k, k + T, k + 2T, ... (dealt like cards), so every
+    # tile gets its share of the costly regions; at least one tile a device.
+    n_tiles = min(n, max(math.ceil(n / min(tile_size, n)), len(devices)))
+    tile_size = math.ceil(n / n_tiles)
     show = n_tiles > 4 if progress is None else progress
-    out = np.zeros((n_tiles * tile_size, 3), np.float32)
-    done = np.zeros((n_tiles * tile_size,), bool)
+    out = np.zeros((tile_size, n_tiles, 3), np.float32)  # [j, k]: pixel k + T j
+    done = np.zeros((tile_size, n_tiles), bool)
     placed = {d: jax.device_put((scene, camera), d) for d in devices}
-    pending: deque = deque()
-    bar = tqdm(total=n, unit="px", unit_scale=True, disable=not show, desc="render")
 
-    def collect():
-        k, result = pending.popleft()
-        out[k * tile_size : (k + 1) * tile_size] = np.asarray(result)
-        done[k * tile_size : (k + 1) * tile_size] = True
-        bar.update(min(tile_size, n - k * tile_size))
+    def run(k, device):
+        sc, cam = placed[device]
+        start, stride = jax.device_put((jnp.int32(k), jnp.int32(n_tiles)), device)
+        return _render_tile(sc, cam, settings, start, stride, tile_size, seed)
 
+    def collect(k, result):
+        out[:, k] = result
+        done[:, k] = True
+        return len(range(k, n, n_tiles))
+
+    def image(a):
+        return a.reshape((tile_size * n_tiles,) + a.shape[2:])[:n].reshape((camera.height, camera.width) + a.shape[2:])
+
+    with tqdm(total=n, unit="px", unit_scale=True, disable=not show, desc="render") as bar:
+        if not _work_queue(n_tiles, devices, run, collect, bar):
+            raise RenderInterrupted(image(out), image(done))
+    return image(out)
+
+
+def _work_queue(n_jobs: int, devices, run, collect, bar) -> bool:
+    """Jobs ``0 .. n_jobs - 1`` on ``devices``: the report's work queue (§12.2).
+
+    One thread per device takes the next job as soon as it is free (on the
+    CPU a call runs in the thread that makes it, so this is what puts two
+    host devices to work at once). ``run(k, device)`` returns job ``k``'s
+    array, ``collect(k, numpy result)`` stores it in the calling thread and
+    returns the progress to add to ``bar``. Which device ran a job does not
+    change its result (one executable for all), so neither does the device
+    count. Returns ``False`` after Ctrl-C: the jobs in flight are finished
+    and collected first (a second Ctrl-C skips them). An error in a job is
+    raised here.
+    """
+    import queue
+    import threading
+
+
+    todo: queue.SimpleQueue = queue.SimpleQueue()
+    for k in range(n_jobs):
+        todo.put(k)
+    results: queue.SimpleQueue = queue.SimpleQueue()
+    stop = threading.Event()
+
+    def worker(device):
+        while not stop.is_set():
+            try:
+                k = todo.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                results.put((k, np.asarray(run(k, device)), None))
+            except BaseException as error:  # noqa: BLE001  (handed to the main thread)
+                results.put((k, None, error))
+                return
+
+    threads = [threading.Thread(target=worker, args=(d,), daemon=True, name=f"jaxrt-{d}") for d in devices]
+    for t in threads:
+        t.start()
+
+    def take(block: bool):
+        k, result, error = results.get(timeout=0.1) if block else results.get_nowait()
+        if error is not None:
+            raise error
+        bar.update(collect(k, result))
+
+    received = 0
     try:
-        for k in range(n_tiles):
-            device = devices[k % len(devices)]
-            sc, cam = placed[device]
-            start = jax.device_put(jnp.int32(k * tile_size), device)
-            pending.append((k, _render_tile(sc, cam, settings, start, tile_size, seed)))
-            while len(pending) > 2 * len(devices):  # bounded work in flight
-                collect()
-        while pending:
-            collect()
+        while received < n_jobs:
+            try:
+                take(block=True)
+                received += 1
+            except queue.Empty:
+                if not any(t.is_alive() for t in threads) and results.empty():
+                    raise RuntimeError("render: the device threads stopped with jobs left") from None
+        return True
     except KeyboardInterrupt:
-        try:  # keep the tiles already in flight (at most 2 per device); a second Ctrl-C skips them
-            while pending:
-                collect()
+        stop.set()
+        try:  # the jobs already running finish and are kept
+            for t in threads:
+                t.join()
+            while True:
+                try:
+                    take(block=False)
+                except (queue.Empty, KeyboardInterrupt):
+                    break
         except KeyboardInterrupt:
             pass
-        bar.close()
-        shape = (camera.height, camera.width)
-        raise RenderInterrupted(out[:n].reshape(*shape, 3), done[:n].reshape(shape)) from None
-    bar.close()
-    return out[:n].reshape(camera.height, camera.width, 3)
+        return False
+    finally:
+        stop.set()
 
 
 _select_pixels = jax.jit(antialias.select_pixels, static_argnames="spec")
@@ -312,16 +379,13 @@ def _supersample_tile(scene, camera, settings, ids, own, seed):
 
 
 def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
-    """``render_tiles``' anti-aliasing: the selected pixels in batches dealt round-robin to ``devices``.
+    """``render_tiles``' anti-aliasing: the selected pixels in batches, a work queue over ``devices``.
 
     The report's list of anti-aliasing jobs (§12.2-12.3). Every batch has
     :func:`jaxrt.antialias.batch_pixels` pixels and runs one executable, the
     batch :func:`render_antialiased` runs, so the image is the same for any
     device count.
     """
-    from collections import deque
-
-    import numpy as np
     from tqdm.auto import tqdm
 
     devices = list(devices) if devices else jax.devices()[:1]
@@ -332,27 +396,27 @@ def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
     padded = np.full(-(-ids.size // P) * P, n, np.int32)  # id n: padding, dropped
     padded[: ids.size] = ids
     placed = {d: jax.device_put((scene, camera), d) for d in devices}
-    pending: deque = deque()
     n_batches = padded.size // P
-    bar = tqdm(total=ids.size, unit="px", unit_scale=True, desc="anti-alias",
-               disable=not (n_batches > 4 if progress is None else progress))
+    unsmoothed = np.zeros(n, bool)  # edge pixels whose supersampling is not done yet
+    unsmoothed[ids] = True
 
-    def collect():
-        k, result = pending.popleft()
-        batch = padded[k * P : (k + 1) * P]
-        keep = batch < n
-        flat[batch[keep]] = np.asarray(result)[keep]
-        bar.update(int(keep.sum()))
-
-    for k in range(n_batches):
-        device = devices[k % len(devices)]
+    def run(k, device):
         sc, cam = placed[device]
         batch = padded[k * P : (k + 1) * P]
-        own = flat[np.minimum(batch, n - 1)]
-        pending.append((k, _supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)))
-        while len(pending) > 2 * len(devices):  # bounded work in flight
-            collect()
-    while pending:
-        collect()
-    bar.close()
+        own = frame_flat[np.minimum(batch, n - 1)]
+        return _supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)
+
+    def collect(k, result):
+        batch = padded[k * P : (k + 1) * P]
+        keep = batch < n
+        flat[batch[keep]] = result[keep]
+        unsmoothed[batch[keep]] = False
+        return int(keep.sum())
+
+    frame_flat = flat.copy()  # the workers read the frame's own colours, never the updated ones
+    with tqdm(total=ids.size, unit="px", unit_scale=True, desc="anti-alias",
+              disable=not (n_batches > 4 if progress is None else progress)) as bar:
+        if not _work_queue(n_batches, devices, run, collect, bar):
+            shape = (camera.height, camera.width)
+            raise RenderInterrupted(flat.reshape(*shape, 3), np.ones(shape, bool), unsmoothed.reshape(shape))
     return flat.reshape(camera.height, camera.width, 3)

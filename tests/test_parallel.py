@@ -96,9 +96,60 @@ def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
     with pytest.raises(RenderInterrupted) as info:
         render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=100, progress=False)
     done = info.value.done
-    # Tiles 0 and 1 were in flight when Ctrl-C came with the third: they are
-    # kept (rows 0-9), nothing else is marked done.
+    # Four tiles of 100 pixels, dealt: tile k holds the pixels k, k + 4, ...
+    # Tiles 0 and 1 finished before Ctrl-C came with the third call: they
+    # are kept, nothing else is marked done.
     assert done.sum() == 200
-    assert done[:10].all() and not done[10:].any()
+    np.testing.assert_array_equal(done.reshape(-1), np.arange(400) % 4 < 2)
     full = np.asarray(render(p.scene, p.camera, p.settings))
     np.testing.assert_array_equal(info.value.image[done], full[done])
+
+
+def test_tiles_deal_pixels_so_each_tile_gets_a_share_of_the_glass(fig29):
+    """Tile k holds pixels k, k + T, ...: the costly region spreads over all tiles."""
+    render_module = importlib.import_module("jaxrt.render")
+    p = fig29
+    tiles = render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=256, progress=False)
+    n = p.camera.width * p.camera.height
+    np.testing.assert_array_equal(tiles, np.asarray(render(p.scene, p.camera, p.settings)))
+    # Every tile has about the same number of pixels that see glass or a
+    # mirror (those whose path goes past depth 0).
+    from jaxrt import accel, trace
+    from jaxrt.integrators import whitted
+
+    ids = np.arange(n, dtype=np.int32)
+    px, py = accel.pixel_centres(ids, p.camera.width)
+    o, d = accel.primary_rays(p.camera, px, py)
+    _, stats = whitted.radiance(p.scene, o, d, p.settings, trace.make_intersector("fast", p.settings.method),
+                                ids, 0, return_stats=True)
+    deep = np.asarray(stats.depth) > 0
+    n_tiles = -(-n // 256)
+    per_tile = np.array([deep[k::n_tiles].sum() for k in range(n_tiles)])
+    contiguous = np.array([deep[k * 256:(k + 1) * 256].sum() for k in range(n_tiles)])
+    assert per_tile.max() - per_tile.min() <= 0.1 * per_tile.mean() + 2
+    assert contiguous.max() - contiguous.min() > per_tile.max() - per_tile.min()
+
+
+def test_ctrl_c_during_anti_aliasing_keeps_the_whole_frame(monkeypatch):
+    render_module = importlib.import_module("jaxrt.render")
+    p = jaxrt.get_preset("fig28", 24, 24)
+    s = p.settings.replace(aa="jittered:4", chunk_size=64)  # small batches: several of them
+    real = render_module._supersample_tile
+    calls = []
+
+    def flaky(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(render_module, "_supersample_tile", flaky)
+    plain = np.asarray(render(p.scene, p.camera, s.replace(aa="none")))
+    with pytest.raises(RenderInterrupted) as info:
+        render_module.render_tiles(p.scene, p.camera, s, progress=False)
+    stop = info.value
+    assert stop.done.all()  # every pixel has at least its one-ray colour
+    assert stop.unsmoothed.any()  # the batches after the interrupted one are still to do
+    np.testing.assert_array_equal(stop.image[stop.unsmoothed], plain[stop.unsmoothed])
+    smoothed = ~stop.unsmoothed & (stop.image != plain).any(-1)
+    assert smoothed.any()  # the first batch was kept
