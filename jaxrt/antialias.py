@@ -284,9 +284,12 @@ def jittered_offsets(n: int, seed, pixel: Array) -> tuple[Array, Array]:
     ``[c / cols, (c + 1) / cols)`` (rounding ``(c + u) / cols`` could land on
     the next cell's edge).
     """
+    return jittered_offset(n, seed, jnp.asarray(pixel)[..., None], jnp.arange(n, dtype=jnp.int32))
+
+
+def jittered_offset(n: int, seed, pixel: Array, k) -> tuple[Array, Array]:
+    """Sample ``k`` (an int32 array broadcasting with ``pixel``) of :func:`jittered_offsets`."""
     rows, cols = grid_shape(n)
-    k = jnp.arange(n, dtype=jnp.int32)
-    pixel = jnp.asarray(pixel)[..., None]
     ux = sampling.uniform(seed, pixel, k + 1, 0, sampling.STREAM_PIXEL_X)
     uy = sampling.uniform(seed, pixel, k + 1, 0, sampling.STREAM_PIXEL_Y)
 
@@ -296,6 +299,34 @@ def jittered_offsets(n: int, seed, pixel: Array) -> tuple[Array, Array]:
         return jnp.clip((cell + u) / count, cell / count, below)
 
     return axis(k % cols, ux, cols), axis(k // cols, uy, rows)
+
+
+def sample_offset(spec: AntiAliasing, seed, pixel: Array, k) -> tuple[Array, Array]:
+    """Offset in the pixel of new ray ``k`` (traced) of uniform or jittered ``spec``, ``pixel``'s shape."""
+    if spec.scheme == "uniform":
+        ox, oy = (jnp.asarray(o)[k] for o in uniform_offsets())
+        return jnp.broadcast_to(ox, pixel.shape), jnp.broadcast_to(oy, pixel.shape)
+    return jittered_offset(spec.samples, seed, pixel, k)
+
+
+def supersample_dense(spec: AntiAliasing, trace: Tracer, pixel: Array, own: Array, width: int, seed) -> Array:
+    """:func:`supersample_pixels` for uniform and jittered, one pass over all of ``pixel`` per sample.
+
+    For supersampling every pixel (``:all``): the ``n`` new rays of a pixel
+    are traced in ``n`` passes, each over the whole batch ``pixel (P,)``
+    (sample ``k`` of every pixel), so each pass is as large and as cheap as
+    the frame's own. The rays are those of :func:`supersample_pixels`; only
+    the order of the sum differs (float32 rounding).
+    """
+    x0, y0 = _pixel_corners(pixel, width)
+
+    def one(k, total):
+        ox, oy = sample_offset(spec, seed, pixel, k)
+        colour = trace(x0 + ox, y0 + oy, pixel, jnp.broadcast_to(k + 1, pixel.shape))
+        return total + (colour - own)
+
+    total = jax.lax.fori_loop(0, spec.rays_per_pixel, one, jnp.zeros_like(own))
+    return own + total / jnp.float32(spec.rays_per_pixel + 1)
 
 
 # --------------------------------------------------------------------------

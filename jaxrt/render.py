@@ -164,10 +164,26 @@ def render_image(scene: Scene, camera: Camera, settings: Settings = Settings(), 
     """
     n = camera.width * camera.height
     seed = jnp.asarray(seed, jnp.uint32)
-    if settings.aa.enabled:
+    if settings.aa.enabled and not _dense_aa(settings.aa):
         return render_antialiased(scene, camera, settings, seed)
-    out = _chunked(lambda ids: render_pixels(scene, camera, settings, ids, seed), n, settings.chunk_size)
+    out = _chunked(lambda ids: _pixel_colours(scene, camera, settings, ids, seed), n, settings.chunk_size)
     return out.reshape(camera.height, camera.width, 3)
+
+
+def _dense_aa(aa: AntiAliasing) -> bool:
+    """Every pixel supersampled with a fixed pattern (uniform or jittered ``:all``): no mask is
+    needed, so the samples are traced as whole-batch passes, one per sample."""
+    return aa.enabled and not aa.edges_only and aa.scheme != "adaptive"
+
+
+def _pixel_colours(scene, camera, settings, ids, seed):
+    """Colours ``(N, 3)`` of flat pixel ids: their own rays, and with :func:`_dense_aa` every sample."""
+    if not _dense_aa(settings.aa):
+        return render_pixels(scene, camera, settings, ids, seed)
+    plain = settings.replace(aa=AntiAliasing())
+    own = render_pixels(scene, camera, plain, ids, seed)
+    trace = _tracer(scene, camera, plain, seed)
+    return antialias.supersample_dense(settings.aa, trace, ids, own, camera.width, seed)
 
 
 def render_antialiased(scene: Scene, camera: Camera, settings: Settings, seed=0, *, return_stats=False):
@@ -180,6 +196,11 @@ def render_antialiased(scene: Scene, camera: Camera, settings: Settings, seed=0,
     """
     plain = settings.replace(aa=AntiAliasing())
     seed = jnp.asarray(seed, jnp.uint32)
+    if _dense_aa(settings.aa):  # every pixel, one pass per sample
+        image = render_image(scene, camera, settings, seed)
+        n = camera.width * camera.height
+        stats = antialias.Stats(jnp.int32(n), jnp.int32(n * settings.aa.rays_per_pixel))
+        return (image, stats) if return_stats else image
     frame = render_image(scene, camera, plain, seed)
     trace = _tracer(scene, camera, plain, seed)
     return antialias.supersample(
@@ -212,7 +233,7 @@ def _render_tile(scene, camera, settings, start, stride, size, seed):
     n = camera.width * camera.height
     ids = jnp.minimum(start + stride * jnp.arange(size, dtype=jnp.int32), n - 1)
     seed = jnp.asarray(seed, jnp.uint32)
-    return _chunked(lambda i: render_pixels(scene, camera, settings, ids[i], seed), size, settings.chunk_size)
+    return _chunked(lambda i: _pixel_colours(scene, camera, settings, ids[i], seed), size, settings.chunk_size)
 
 
 class RenderInterrupted(KeyboardInterrupt):
@@ -259,7 +280,7 @@ def render_tiles(
     """
     from tqdm.auto import tqdm
 
-    if settings.aa.enabled:  # the frame tile by tile, then its edge pixels batch by batch
+    if settings.aa.enabled and not _dense_aa(settings.aa):  # the frame tile by tile, then its edge pixels
         plain = settings.replace(aa=AntiAliasing())
         frame = render_tiles(scene, camera, plain, tile_size=tile_size, progress=progress, seed=seed, devices=devices)
         return _antialias_tiles(scene, camera, settings, frame, seed, devices, progress)

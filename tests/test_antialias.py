@@ -388,6 +388,27 @@ def test_same_image_for_any_chunk_size_and_device_count():
     assert (first != plain).any()  # the anti-aliased image is not the plain one
 
 
+@pytest.mark.parametrize("scheme", ["uniform", "jittered:8"])
+def test_every_pixel_in_one_pass_per_sample_equals_the_gathered_batches(scheme):
+    """``:all`` traces sample k of every pixel in one pass; the masked path traces a
+    batch of pixels' samples together. Same rays, so the same image up to the order
+    of the sum (float32 rounding of values <= 1: 1e-6), for any chunking."""
+    p = jaxrt.get_preset("fig16", 20, 20)  # a mirror: the samples go through the bounce loop
+    spec = aa.parse_aa(scheme + ":all")
+    settings = p.settings.replace(aa=spec)
+    dense = np.asarray(jaxrt.render(p.scene, p.camera, settings))
+    plain = p.settings.replace(aa="none")
+    frame = jaxrt.render(p.scene, p.camera, plain)
+    trace = lambda px, py, pixel, sample: render_points(p.scene, p.camera, plain, px, py, pixel, 0, sample)  # noqa: E731
+    gathered = np.asarray(aa.supersample(frame, spec, trace, jnp.uint32(0), mask=jnp.ones((20, 20), bool)))
+    np.testing.assert_allclose(dense, gathered, atol=1e-6)
+    assert (dense != np.asarray(frame)).any()
+    chunked = np.asarray(jaxrt.render(p.scene, p.camera, settings.replace(chunk_size=96)))
+    np.testing.assert_array_equal(chunked, dense)
+    tiles = jaxrt.render_tiles(p.scene, p.camera, settings, tile_size=128, progress=False, devices=jax.devices())
+    np.testing.assert_array_equal(tiles, dense)
+
+
 def test_presets_of_section_9():
     views = {name: jaxrt.get_preset(name, 8, 8) for name in ("fig22", "fig23", "fig24", "fig25", "fig27", "fig28")}
     assert {n: str(p.settings.aa) for n, p in views.items()} == {
