@@ -12,17 +12,18 @@ from ._xla import apply_xla_flags
 
 apply_xla_flags()  # before anything starts JAX's backend
 
-from . import camera, geometry, scene, shading, vec  # noqa: E402
-from .camera import  Camera, look_at, make_camera, move, move_light, primary_rays, rotate_yaw
-from .render import Settings, render, render_image, render_pixels, render_tiles
+from . import antialias, camera, geometry, scene, shading, vec  # noqa: E402
+from .camera import Camera, look_at, make_camera, move, move_light, primary_rays, rotate_yaw
+from .antialias import AntiAliasing
+from .render import RenderInterrupted, Settings, render, render_image, render_pixels, render_tiles
 from .scene import Materials, PointLight, Scene, SceneError, Spheres, Triangles, make_material, make_scene
 from .scenes import PRESETS, Preset, cornell_scene, get_preset
 from .io import load_image, save_image
 
 __all__ = [
-    "Camera", "Materials", "PointLight", "PRESETS", "Preset", "Scene", "SceneError", "Settings",
+    "AntiAliasing", "Camera", "Materials", "PointLight", "PRESETS", "Preset", "Scene", "SceneError", "Settings",
     "Spheres", "Triangles", "camera", "cornell_scene", "geometry", "get_preset", "load_image",
     "look_at", "make_camera", "make_material", "make_scene", "move", "move_light", "primary_rays",
-    "render", "render_image", "render_pixels", "render_tiles", "rotate_yaw", "save_image", "scene",
+    "RenderInterrupted", "antialias", "render", "render_image", "render_pixels", "render_tiles", "rotate_yaw", "save_image", "scene",
     "shading", "vec",
 ]
