@@ -5,8 +5,10 @@
     python benchmarks/parallel.py --size 250 --repeats 3
 
 * **balance** (issue 6, item 2): the §12.1 benchmark room (fig38) split over
-  two devices as contiguous halves (the report's first scheme) and as tiles
-  dealt round-robin (``render_tiles(devices=...)``, the SPMD stand-in for the
+  two devices as contiguous halves (the report's first scheme), as tiles of
+  1024 pixels dealt round-robin, and as single pixels dealt in turn (what
+  ``render_tiles(devices=...)`` does: tile ``k`` of ``T`` holds pixels
+  ``k, k + T, ...``, and the devices take tiles from a shared queue, the
   report's work queue). Each device's share is timed alone on one device
   (the same executable for both shares), and counted in ray segments; the
   imbalance is the slowest share over the mean.
@@ -37,11 +39,22 @@ from jaxrt.render import render_points  # noqa: E402
 from jaxrt.trace import make_intersector  # noqa: E402
 
 
+SCHEMES = ("contiguous", "round-robin tiles", "dealt pixels")
+
+
 def shares(n_pixels: int, tile: int, scheme: str) -> list[np.ndarray]:
-    """Pixel ids of device 0 and device 1 under ``scheme``."""
+    """Pixel ids of device 0 and device 1 under ``scheme``.
+
+    ``contiguous``: the top and bottom halves (the report's first split);
+    ``round-robin tiles``: blocks of ``tile`` pixels dealt in turn;
+    ``dealt pixels``: pixel ``i`` to device ``i % 2``, what ``render_tiles``
+    does with one tile per device (tile ``k`` of ``T`` holds pixels ``k, k + T, ...``).
+    """
     ids = np.arange(n_pixels)
     if scheme == "contiguous":
         return [ids[: n_pixels // 2], ids[n_pixels // 2 :]]
+    if scheme == "dealt pixels":
+        return [ids[d::2] for d in range(2)]
     tiles = [ids[k : k + tile] for k in range(0, n_pixels, tile)]
     return [np.concatenate(tiles[d::2]) for d in range(2)]
 
@@ -69,8 +82,8 @@ def balance(size: int, repeats: int) -> None:
     print(f"## balance: fig38 at {size}x{size}, 2 devices, tiles of {tile} pixels\n")
     print("| assignment | device 0 ms | device 1 ms | imbalance (max/mean) | segments 0 | segments 1 |")
     print("|---|---|---|---|---|---|")
-    for scheme in ("contiguous", "round-robin tiles"):
-        parts = shares(n, tile, "contiguous" if scheme == "contiguous" else "tiles")
+    for scheme in SCHEMES:
+        parts = shares(n, tile, scheme)
         m = max(len(q) for q in parts)
         padded = [jnp.asarray(np.pad(q, (0, m - len(q)), mode="edge"), jnp.int32) for q in parts]
         calls = {f"d{k}": (lambda q=q: frame_part(p.scene, p.camera, q).block_until_ready()) for k, q in enumerate(padded)}
@@ -118,7 +131,7 @@ SCALING_CHILD = textwrap.dedent(
     p = jaxrt.get_preset("fig38", {size}, {size})
     s = p.settings if aa == "none" or not hasattr(p.settings, "aa") else p.settings.replace(aa=aa)
     devices = jax.devices()[:{devices}]
-    render = lambda: jaxrt.render_tiles(p.scene, p.camera, s, tile_size=4096, progress=False, devices=devices)
+    render = lambda: jaxrt.render_tiles(p.scene, p.camera, s, progress=False, devices=devices)
     render(); t = []
     for _ in range({repeats}):
         start = time.perf_counter(); render(); t.append(time.perf_counter() - start)

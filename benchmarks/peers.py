@@ -11,7 +11,11 @@ intensity, ``P / 4 pi``), Lambertian surfaces (jaxrt ``model="physical"``,
 no ambient term), direct light with one shadow ray per camera ray. Mitsuba
 uses its ``direct`` integrator (one emitter sample, no BSDF samples) with a
 box filter; jaxrt traces pixel centres at 1 spp and ``aa="jittered:16:all"``
-(16 jittered rays per pixel plus the centre ray) for the 16-sample row.
+(16 jittered rays per pixel plus the centre ray, traced as 17 whole-frame
+passes) for the 16-sample rows. jaxrt is timed twice: one compiled frame on
+one device, and ``render_tiles`` on two host devices (the work queue of
+``jaxrt render --devices 2``: one thread per device, since on the CPU a call
+runs in the thread that makes it).
 
 Timing: both renderers are compiled and warmed up first (compile times
 apart), then runs alternate between them, ``--rounds`` rounds of
@@ -38,6 +42,10 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 os.environ.setdefault("JAXRT_CACHE_DIR", "off")
+# Two host devices for the "jaxrt, 2 devices" rows (render_tiles' work queue,
+# what `jaxrt render --devices 2` runs); the 1-device rows use the first only.
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
 
 import jaxrt  # noqa: E402  (sets XLA flags before JAX starts)
 import jax  # noqa: E402
@@ -164,14 +172,28 @@ def main() -> None:
             m_image = np.asarray(m_render())[..., :3]
             m_first = time.perf_counter() - start
 
-            j_times, m_times = [], []
+            devices = jax.devices()[:2]
+
+            def j2_render():
+                return jaxrt.render_tiles(scene, preset.camera, settings, progress=False, devices=devices)
+
+            start = time.perf_counter()
+            j2_image = j2_render()
+            j2_first = time.perf_counter() - start
+
+            j_times, j2_times, m_times = [], [], []
             compiled(scene, preset.camera).block_until_ready()
+            j2_render()
             m_render(1)
             for r in range(args.rounds):
                 for _ in range(args.repeats):
                     t0 = time.perf_counter()
                     compiled(scene, preset.camera).block_until_ready()
                     j_times.append(time.perf_counter() - t0)
+                for _ in range(args.repeats):
+                    t0 = time.perf_counter()
+                    j2_render()
+                    j2_times.append(time.perf_counter() - t0)
                 for k in range(args.repeats):
                     t0 = time.perf_counter()
                     m_render(2 + r * args.repeats + k)
@@ -179,6 +201,8 @@ def main() -> None:
             rays_j = n * n * 2 * (17 if spp == 16 else 1)
             rays_m = n * n * 2 * spp
             rows.append(("jaxrt", spp, j_compile, median_ms(j_times), rays_j, j_image))
+            rows.append((f"jaxrt, {len(devices)} devices", spp, j2_first - np.median(j2_times), median_ms(j2_times),
+                         rays_j, j2_image))
             rows.append(("mitsuba", spp, m_first - np.median(m_times), median_ms(m_times), rays_m, m_image))
 
     print("| renderer | spp | compile s | ms/frame | Mrays/s | MAE vs area ref | RMSE vs area ref | MAE vs centre ref |")
@@ -189,11 +213,10 @@ def main() -> None:
         print(f"| {name} | {spp} | {c:.2f} | {ms:.1f} | {rays / (ms / 1e3) / 1e6:.0f} | {mae:.2e} | {rmse:.2e} | {centre} |")
     print()
     for spp in (1, 16):
-        j = next(r for r in rows if r[0] == "jaxrt" and r[1] == spp)
         m = next(r for r in rows if r[0] == "mitsuba" and r[1] == spp)
-        print(f"ratio at {spp} spp (Mitsuba ms / jaxrt ms): {m[3] / j[3]:.2f}; "
-              f"per ray: {(m[3] / m[4]) / (j[3] / j[4]):.2f}")
-
+        for j in (r for r in rows if r[0].startswith("jaxrt") and r[1] == spp):
+            print(f"ratio at {spp} spp, {j[0]} (Mitsuba ms / jaxrt ms): {m[3] / j[3]:.2f}; "
+                  f"per ray: {(m[3] / m[4]) / (j[3] / j[4]):.2f}")
 
 if __name__ == "__main__":
     main()
