@@ -4,10 +4,13 @@ The report splits the screen into equal blocks, one per thread, then finds
 that the blocks holding the mirrors and the glass take far longer, and moves
 to a work queue. Two ways to do that here:
 
-* :func:`jaxrt.render_tiles` with ``devices=``: fixed-size tiles dealt
-  round-robin to the devices (a static work queue). Every tile runs the same
-  executable, so the image is **bit-identical** for any device count. This is
-  what ``jaxrt render --devices N`` uses.
+* :func:`jaxrt.render_tiles` with ``devices=``: tiles of one static size,
+  tile ``k`` of ``T`` holding pixels ``k, k + T, ...`` (so each tile gets its
+  share of every region), taken from a shared queue by one thread per device
+  (the report's work queue; on the CPU a call runs in the thread that makes
+  it, so the threads are what run two host devices at once). Every tile runs
+  the same executable, so the image is **bit-identical** for any device
+  count. This is what ``jaxrt render --devices N`` uses.
 * :func:`render_sharded`: one SPMD program over a 1-D ``Mesh`` with
   ``jax.shard_map``; pixels are *dealt* to devices like cards
   (``order="interleaved"``: device ``k`` gets pixels ``k, k + D, k + 2D``...)
