@@ -16,6 +16,9 @@ jittered 2/4/8/16/64, adaptive 1/2/3, and jittered 16 on every pixel):
   numbers drift with its load; the load average is printed);
 * **edge px** pixels the mask selected and **rays/px** new rays per selected
   pixel (adaptive: the mean it reached);
+* ``none``, ``jittered:16`` and ``adaptive:2`` once more through
+  ``render_tiles`` on two host devices (the work queue of
+  ``jaxrt render --devices 2``; the image is checked to be the same);
 * errors against a reference of 1024 jittered rays in **every** pixel
   (``jittered:1024:all``, with another seed): RMSE and maximum of the linear values over the
   frame, the RMSE over the selected pixels of jittered 16 (where the
@@ -41,6 +44,10 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 os.environ.setdefault("JAXRT_CACHE_DIR", "off")  # compile times must be real compiles
+# Two host devices for the "on 2 devices" rows (render_tiles' work queue, what
+# `jaxrt render --devices 2` runs); every other row uses the first device only.
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
 
 import jaxrt  # noqa: E402  (sets XLA flags before JAX starts)
 import jax  # noqa: E402
@@ -54,7 +61,9 @@ VIEWS = {"whole": "fig27", "mirror": "fig22"}
 SCHEMES = ("none", "uniform", "jittered:2", "jittered:4", "jittered:8", "jittered:16", "jittered:64",
            "adaptive:1", "adaptive:2", "adaptive:3", "jittered:16:all")
 #: The report's times (ms, 500 x 500): fig. 27 without AA, fig. 28 with jittered 16.
-REPORT_MS = {("whole", "none"): 430, ("whole", "jittered:16"): 1450}
+REPORT_MS = {("whole", "none"): 430, ("whole", "jittered:16"): 1450, ("whole", "jittered:16 on 2 devices"): 1450}
+#: Also timed through render_tiles on two host devices (compile s there: the first call, both devices).
+TWO_DEVICE_SCHEMES = ("none", "jittered:16", "adaptive:2")
 TARGET_MS = 120  # fig. 28 on this machine
 #: The reference's seed differs from the rows' (0), so no row shares its random positions.
 REFERENCE_SEED = 12345
@@ -129,6 +138,20 @@ def bench_view(view: str, size: int, schemes, kernel: str, repeats: int, rounds:
         rows.append(dict(scheme=text, compile=seconds, image=np.asarray(image), pixels=int(stats.pixels),
                          rays=int(stats.rays)))
         calls[text] = lambda compiled=compiled: jax.block_until_ready(compiled(preset.scene, preset.camera))
+    # The CLI's path on two devices: frame tiles, then edge-pixel batches, from a
+    # shared queue (bit-identical to the one-device frame, so the same errors).
+    devices = jax.devices()[:2]
+    for text in [t for t in TWO_DEVICE_SCHEMES if t in schemes] if len(devices) == 2 else []:
+        settings = preset.settings.replace(aa=text)
+        name = f"{text} on 2 devices"
+        start = time.perf_counter()
+        image = jaxrt.render_tiles(preset.scene, preset.camera, settings, progress=False, devices=devices)
+        first = time.perf_counter() - start
+        same = next(r for r in rows if r["scheme"] == text)
+        assert np.array_equal(image, same["image"]), "render_tiles on 2 devices differs from the frame"
+        rows.append(dict(same, scheme=name, compile=first))
+        calls[name] = lambda settings=settings: jaxrt.render_tiles(
+            preset.scene, preset.camera, settings, progress=False, devices=devices)
     # What every edge-only scheme supersamples: the mask of the plain frame.
     plain = np.asarray(jaxrt.render(preset.scene, preset.camera, preset.settings))
     mask = np.asarray(antialias.edge_mask(plain))
@@ -167,7 +190,8 @@ def plot(results, path) -> None:
         for ax, key, what in ((axes[0, col], "rmse", "RMSE over the frame"),
                               (axes[1, col], "rmse_edges", "RMSE over the edge pixels")):
             for family, marker in (("none", "s"), ("uniform", "D"), ("jittered", "o"), ("adaptive", "^")):
-                pts = [r for r in rows if r["scheme"].split(":")[0] == family and not r["scheme"].endswith(":all")]
+                pts = [r for r in rows if r["scheme"].split(":")[0] == family and not r["scheme"].endswith(":all")
+                       and "devices" not in r["scheme"]]
                 if pts:
                     ax.plot([r["ms"] for r in pts], [r[key] for r in pts], marker=marker, label=family)
                 for r in pts:
@@ -218,9 +242,12 @@ def main() -> None:
             continue
         j = by["jittered:16"]
         if view == "whole":
-            print(f"fig 28 (whole, jittered:16 on edges): {j['ms']:.0f} ms per frame; target {TARGET_MS} ms "
-                  f"{'met' if j['ms'] <= TARGET_MS else 'missed'}; report 1450 ms")
-        reach = [r for r in rows if r["scheme"].startswith("adaptive") and r["rmse"] <= j["rmse"]]
+            for r in (j, by.get("jittered:16 on 2 devices")):
+                if r:
+                    print(f"fig 28 (whole, {r['scheme']} on edges): {r['ms']:.0f} ms per frame; target {TARGET_MS} ms "
+                          f"{'met' if r['ms'] <= TARGET_MS else 'missed'}; report 1450 ms")
+        reach = [r for r in rows if r["scheme"].startswith("adaptive") and "devices" not in r["scheme"]
+                 and r["rmse"] <= j["rmse"]]
         if reach:
             best = min(reach, key=lambda r: r["ms"])
             verdict = "in less time" if best["ms"] < j["ms"] else "but not in less time"
