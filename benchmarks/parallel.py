@@ -140,21 +140,45 @@ SCALING_CHILD = textwrap.dedent(
 )
 
 
-def scaling(size: int, repeats: int) -> None:
+def scaling(size: int, repeats: int, plot_path: str | None = None) -> None:
     print(f"## time against parallelism (fig. 38): fig38 at {size}x{size}, fresh process per cell\n")
-    has_aa = hasattr(jaxrt.Settings(), "aa")
     print("| anti-aliasing | threads (taskset) | devices | ms per frame |")
     print("|---|---|---|---|")
-    for aa in ("none", "jittered:16") if has_aa else ("none",):
+    results = {}
+    for aa in ("none", "jittered:16"):
         for cores in ("0", "0,1"):
             for devices in (1, 2):
                 env = {"XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAXRT_CACHE_DIR": "off"}
                 code = SCALING_CHILD.format(aa=aa, size=size, devices=devices, repeats=repeats)
                 ms = float(run_child(code, env=env, taskset=cores).strip().splitlines()[-1])
+                results[aa, len(cores.split(",")), devices] = ms
                 print(f"| {aa} | {len(cores.split(','))} | {devices} | {ms:.0f} |", flush=True)
-    if not has_aa:
-        print("\n(anti-aliasing rows appear once Settings has an `aa` field)")
     print()
+    if plot_path:
+        _plot_scaling(results, size, plot_path)
+
+
+def _plot_scaling(results: dict, size: int, path: str) -> None:
+    """Time against parallelism, one curve per anti-aliasing setting, like the report's fig. 38."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [(1, 1), (2, 1), (2, 2)]  # (threads, devices)
+    labels = ["1 thread,\n1 device", "2 threads,\n1 device", "2 threads,\n2 devices"]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for aa, name in (("none", "no AA"), ("jittered:16", "jittered 16x on edges (work queue)")):
+        ax.plot(range(len(steps)), [results[aa, t, d] / 1e3 for t, d in steps], marker="o", label=name)
+    ax.set_xticks(range(len(steps)), labels)
+    ax.set_ylabel("seconds per frame")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"fig. 38 scene, {size}x{size}, 1 light, 15 bounces", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    print(f"plot -> {path}\n")
 
 
 def main() -> None:
@@ -162,6 +186,7 @@ def main() -> None:
     parser.add_argument("--part", choices=("balance", "early", "scaling", "all"), default="all")
     parser.add_argument("--size", type=int, default=250)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--plot", default=None, help="scaling: write time against parallelism here (e.g. docs/parallel.png)")
     args = parser.parse_args()
     header("report §12: balance, early termination, parallelism")
     if args.part in ("balance", "all"):
@@ -169,7 +194,7 @@ def main() -> None:
     if args.part in ("early", "all"):
         early(args.size, args.repeats)
     if args.part in ("scaling", "all"):
-        scaling(args.size, args.repeats)
+        scaling(args.size, args.repeats, args.plot)
 
 
 if __name__ == "__main__":
