@@ -330,12 +330,13 @@ def _next_rays(pair, rows, valid, depth, mode: str, k: int, min_weight, branch_u
 def _take(chosen, rows, stream, order) -> "_Pool":
     """The candidates ``order`` (indices into :func:`_next_rays`' path order) as pool rays."""
     fields, c = chosen
-    i = order // c
+    order = order.astype(jnp.uint32)  # non-negative: shifts, not signed division
+    i = order >> (c - 1)
     if c == 1:
         child = Child(*(a[i] for a in fields))
     else:
         refl, refr = fields
-        second = (order % 2 == 1)
+        second = (order & 1) == 1
         child = Child(*(jnp.where(second.reshape((-1,) + (1,) * (a.ndim - 1)), b[i], a[i]) for a, b in zip(refl, refr)))
     return _Pool(child.origin, child.direction, child.weight, child.inside, stream[i], rows[i])
 
