@@ -539,9 +539,10 @@ CULL_MARGIN = 2.0**-17
 #: a few 2**-24 of that).
 _CANDIDATE_TOL = 2.0**-20
 
-#: Primitives per loop step: in the candidate pass, and in a batch's loop
+#: Primitives per loop step: in the candidate pass (4: 8 compiled 0.6 s
+#: longer and ran 1.3x slower, 2 ran 1.4x slower), and in a batch's loop
 #: (where few primitives are left).
-_CANDIDATE_GROUP = 8
+_CANDIDATE_GROUP = 4
 _RECT_GROUP = 2
 
 
@@ -583,12 +584,13 @@ def _point_box(o, rect):
     return [jnp.minimum(o[:, k], lo[k]) for k in range(3)], [jnp.maximum(o[:, k], hi[k]) for k in range(3)]
 
 
-def _meets(row_lo, row_hi, lo, hi):
-    """Does the primitive box (three scalars each) meet the point boxes, grown by CULL_MARGIN?"""
-    scale = jnp.maximum(jnp.max(jnp.abs(jnp.concatenate([row_lo, row_hi]))),
-                        jnp.maximum(jnp.maximum(*(jnp.abs(x) for x in lo[:2])), jnp.abs(lo[2])))
-    scale = jnp.maximum(scale, jnp.maximum(jnp.maximum(*(jnp.abs(x) for x in hi[:2])), jnp.abs(hi[2])))
-    m = CULL_MARGIN * scale
+def _meets(row_lo, row_hi, row_scale, point_scale, lo, hi):
+    """Does the primitive box (three scalars each) meet the point boxes, grown by CULL_MARGIN?
+
+    ``row_scale``: the largest ``|coordinate|`` of the primitive's box;
+    ``point_scale (P,)``: the same of each point's box (:func:`_point_box`).
+    """
+    m = CULL_MARGIN * jnp.maximum(row_scale, point_scale)
     ok = True
     for k in range(3):
         ok = ok & (row_lo[k] - m <= hi[k]) & (row_hi[k] + m >= lo[k])
@@ -633,11 +635,15 @@ def _sphere_functions(row, o, rect):
 def _rect_candidates(scene, o, rect):
     tri, sph = _rect_tables(scene, rect)
     lo, hi = _point_box(o, rect)
+    # The largest |coordinate| of each point's box (and below, of each
+    # primitive's), once instead of in every loop step.
+    point_scale = jnp.maximum(jnp.maximum(jnp.maximum(jnp.abs(lo[0]), jnp.abs(lo[1])), jnp.abs(lo[2])),
+                              jnp.maximum(jnp.maximum(jnp.abs(hi[0]), jnp.abs(hi[1])), jnp.abs(hi[2])))
     tests = []
     if tri is not None:
-        def may(row):
+        def may(row, scale):
             f = _triangle_functions(row, o, rect)
-            ok = _meets(row[15:18], row[18:21], lo, hi)
+            ok = _meets(row[15:18], row[18:21], scale, point_scale, lo, hi)
             for k in range(4):
                 c0, cu, cv = f[3 * k : 3 * k + 3]
                 top = c0 + jnp.maximum(cu, 0.0) + jnp.maximum(cv, 0.0)  # largest value on the rectangle
@@ -645,32 +651,48 @@ def _rect_candidates(scene, o, rect):
                 ok = ok & ((top >= 0) if k < 3 else (top > 0))
             return ok
 
-        tests.append((may, tri))
+        tests.append((may, tri, jnp.max(jnp.abs(tri[:, 15:21]), -1)))  # with each box's scale
     if sph is not None:
-        tests.append((lambda row: _meets(row[4:7], row[7:10], lo, hi), sph))
-    # Bit j % 32 of word j // 32 for primitive j, triangles first; a group of
-    # primitives per loop step, OR-ed into the words (elementwise, so XLA
-    # vectorises it: a step that stored a (group, N) bool block did not).
+        tests.append((lambda row, scale: _meets(row[4:7], row[7:10], scale, point_scale, lo, hi), sph,
+                      jnp.max(jnp.abs(sph[:, 4:10]), -1)))
+    # Bit k % 32 of word k // 32 for primitive k, triangles first. Each loop
+    # step tests _CANDIDATE_GROUP primitives whose bits lie in one word (the
+    # groups are aligned to global indices, so a group of spheres may start
+    # among the last triangles, which it masks out), packs their answers into
+    # one uint32 and ORs it into that word: the group's tests feed one
+    # update, so XLA compiles (and runs) them once, not once per word.
     n_prims = scene.triangles.count + scene.spheres.count
-    words = [jnp.zeros(o.shape[:1], jnp.uint32) for _ in range(-(-n_prims // 32))]
+    G = _CANDIDATE_GROUP
+    assert 32 % G == 0, "a group's bits must lie in one word"
+    words = jnp.zeros((-(-n_prims // 32),) + o.shape[:1], jnp.uint32)
     first = 0
-    for fn, table in tests:
+    for fn, table, scales in tests:
         count = table.shape[0]
-        table = _pad(table, -(-count // _CANDIDATE_GROUP) * _CANDIDATE_GROUP)
+        base = first // G * G  # global index of the first group's first primitive
+        n_groups = -(-(first + count - base) // G)
+        # Rows of global indices base .. base + n_groups * G - 1 (repeats outside
+        # this kind's range, masked below), read a group at a time.
+        front, back = first - base, n_groups * G - (first - base) - count
+        table, scales = (jnp.concatenate([jnp.repeat(a[:1], front, 0), a, jnp.repeat(a[-1:], back, 0)])
+                         for a in (table, scales))
 
-        def step(g, words, fn=fn, table=table, count=count, first=first):
-            out = list(words)
-            for i in range(_CANDIDATE_GROUP):
-                j = g * _CANDIDATE_GROUP + i
-                ok = fn(jax.lax.dynamic_index_in_dim(table, j, keepdims=False)) & (j < count)
-                bit = (ok.astype(jnp.uint32) << ((first + j) % 32).astype(jnp.uint32))
-                for w in range(len(out)):
-                    out[w] = out[w] | jnp.where((first + j) // 32 == w, bit, jnp.uint32(0))
-            return tuple(out)
+        def step(g, words, fn=fn, table=table, scales=scales, count=count, first=first, base=base):
+            k0 = base + g * G
+            rows = jax.lax.dynamic_slice_in_dim(table, g * G, G)
+            row_scales = jax.lax.dynamic_slice_in_dim(scales, g * G, G)
+            packed = jnp.zeros(o.shape[:1], jnp.uint32)
+            for i in range(G):
+                j = k0 + i - first  # index into this kind's table
+                ok = fn(rows[i], row_scales[i]) & (j >= 0) & (j < count)
+                packed = packed | (ok.astype(jnp.uint32) << i)
+            w = k0 // 32
+            word = jax.lax.dynamic_index_in_dim(words, w, keepdims=False)
+            word = word | (packed << (k0 % 32).astype(jnp.uint32))
+            return jax.lax.dynamic_update_index_in_dim(words, word, w, 0)
 
-        words = jax.lax.fori_loop(0, table.shape[0] // _CANDIDATE_GROUP, step, tuple(words))
+        words = jax.lax.fori_loop(0, n_groups, step, words)
         first += count
-    return jnp.stack(words)
+    return words
 
 
 def _bit(words, j):
@@ -685,7 +707,10 @@ def _rect_occlusion(scene, o, rect, u, v, candidates):
     tri, sph = _rect_tables(scene, rect)
     union = jax.lax.reduce(candidates, jnp.uint32(0), jax.lax.bitwise_or, (1,))  # (W,): the batch's
     K = scene.triangles.count + scene.spheres.count
-    keep = jnp.stack([_bit(union, jnp.int32(j)) for j in range(K)])  # (K,)
+    # Bit k of the union for every primitive k at once (one gather: a Python
+    # loop over the primitives compiled one small kernel each).
+    k = jnp.arange(K, dtype=jnp.int32)
+    keep = ((union[k // 32] >> (k % 32).astype(jnp.uint32)) & 1) == 1  # (K,)
     blocked = jnp.zeros((P, L), bool)
     T = scene.triangles.count
     if tri is not None:
@@ -740,10 +765,11 @@ def _culled_loop(test: Callable, rows: Callable, count: int, keep: Array, rays, 
     """``blocked | test(rows(j), rays)`` over the primitives ``j`` where ``keep``,
     ``_RECT_GROUP`` per step, as many steps as needed (none when nothing is kept).
 
-    ``rows(j)`` (per-point numbers of primitive ``j``) is evaluated one step
-    ahead and carried: a loop-carried value is stored, where the same
-    computation inside the step would be fused into the test and repeated for
-    every ray.
+    ``rows(j)`` (per-point numbers of primitive ``j``) is computed for the
+    step's group at once (``vmap``) and stored before the test reads it (an
+    ``optimization_barrier``): fused into the test, the same computation would
+    be repeated for every ray. (Carrying the next group's rows from step to
+    step stores them too, but compiles the rows twice: once before the loop.)
     """
     group = _RECT_GROUP
     n_groups = -(-count // group)
@@ -752,20 +778,17 @@ def _culled_loop(test: Callable, rows: Callable, count: int, keep: Array, rays, 
     # Kept primitives first, padded with the first kept one (a repeat gives
     # the same answer again).
     order = jnp.where(jnp.arange(count) < n_keep, order, order[0])
-    order = jnp.concatenate([order, jnp.full((group * (n_groups + 1) - count,), order[0])])
+    order = jnp.concatenate([order, jnp.full((group * n_groups - count,), order[0])])
 
-    def group_rows(g):
-        return jnp.stack([rows(order[g * group + i]) for i in range(group)])
-
-    def step(g, carry):
-        blocked, current = carry
+    def step(g, blocked):
+        current = jax.vmap(rows)(jax.lax.dynamic_slice_in_dim(order, g * group, group))
+        current = jax.lax.optimization_barrier(current)
         for i in range(group):
             blocked = blocked | test(current[i], rays)
-        return blocked, group_rows(g + 1)
+        return blocked
 
     steps = (n_keep + group - 1) // group
-    blocked, _ = jax.lax.fori_loop(0, steps, step, (blocked, group_rows(0)))
-    return blocked
+    return jax.lax.fori_loop(0, steps, step, blocked)
 
 
 def make(method: str, **options) -> FastIntersector:
