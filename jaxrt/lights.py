@@ -15,6 +15,7 @@ stays bounded for any ``L`` (see :func:`grid_direct_light`).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -245,3 +246,70 @@ def _pairwise_sum(x: Array) -> Array:
         h = x.shape[1] // 2
         x = x[:, :h] + x[:, h:]
     return x[:, 0]
+
+
+#: Vertices within this distance of the light's plane, relative to the light's
+#: larger side, belong to the ceiling around its opening or to the fixture
+#: hanging under it (the fixture is 0.06 deep for a side of 1/3: 0.18 sides).
+_OPENING_BAND = 0.25
+#: Relative tolerance of "this vertex lies on an edge line of the opening".
+_EDGE_TOL = 1e-4
+
+
+def move_area_light(scene, step: Array):
+    """Move ``scene.area_light`` by the world vector ``step (3,)``, and the geometry built around it.
+
+    What moves (see :func:`jaxrt.scenes.cornell_scene` for how the opening is
+    built):
+
+    * the light grid's rectangle and ``scene.light`` (at its centre) by the whole ``step``;
+    * the light surface (the ``emitter`` triangles) by the whole ``step``;
+    * the opening, by the part of ``step`` along the light's plane: every
+      vertex near the plane (the ceiling round the hole, the fixture) that
+      lies on one of the opening's edge lines slides with that edge, so the
+      hole and the fixture stay above the light and the ceiling stays closed
+      round them. That part is clamped so the opening stays inside the
+      ceiling (the outermost in-plane vertices); the light and its surface
+      then move by the clamped part too.
+
+    The part of ``step`` across the plane (the report's "down") moves only the
+    light and its surface. Pure ``jnp``: traced, so moving a light never
+    recompiles a kernel, and ``vmap``/``jit`` apply. A scene without an area
+    light is returned unchanged.
+    """
+    light = scene.area_light
+    if light is None:
+        return scene
+    step = jnp.asarray(step, jnp.float32)
+    eu, ev = light.edge_u, light.edge_v
+    lu2, lv2 = jnp.dot(eu, eu), jnp.dot(ev, ev)
+    n = jnp.cross(eu, ev)
+    n = n / jnp.linalg.norm(n)
+    side = jnp.sqrt(jnp.maximum(lu2, lv2))
+    v = scene.triangles.vertices  # (T, 3, 3)
+    rel = v - light.corner
+    a, b, h = rel @ eu / lu2, rel @ ev / lv2, rel @ n  # (T, 3) each, the opening is [0, 1]^2
+    near = jnp.abs(h) <= _OPENING_BAND * side
+    emits = scene.materials.is_kind("emitter")[scene.triangles.material]  # (T,)
+    plane = near & ~emits[:, None]
+    on_u = plane & ((jnp.abs(a) <= _EDGE_TOL) | (jnp.abs(a - 1) <= _EDGE_TOL))  # slide along edge_u
+    on_v = plane & ((jnp.abs(b) <= _EDGE_TOL) | (jnp.abs(b - 1) <= _EDGE_TOL))
+
+    def clamp(d, coord, on):
+        # The triangles that touch the opening's edge lines (the ceiling
+        # round the hole, the fixture) bound how far those lines may slide.
+        touch = plane & jnp.any(on, axis=1)[:, None]
+        lo = jnp.min(jnp.where(touch, coord, jnp.inf))
+        hi = jnp.max(jnp.where(touch, coord, -jnp.inf)) - 1
+        return jnp.where(jnp.any(touch), jnp.clip(d, lo, hi), d)
+
+    # The in-plane step in units of the edges, clamped.
+    da = clamp(jnp.dot(step, eu) / lu2, a, on_u)
+    db = clamp(jnp.dot(step, ev) / lv2, b, on_v)
+    move = da * eu + db * ev + jnp.dot(step, n) * n  # what the light and its surface do
+    shift = (on_u[..., None] * (da * eu) + on_v[..., None] * (db * ev)
+             + emits[:, None, None] * move)
+    triangles = dataclasses.replace(scene.triangles, vertices=v + shift)
+    moved = AreaLight(light.corner + move, eu, ev, light.power, light.nx, light.ny, light.jittered)
+    return scene.replace(triangles=triangles, area_light=moved,
+                         light=PointLight(moved.centre, scene.light.power))

@@ -25,7 +25,9 @@ off-screen rendering in a subprocess and :func:`preview` raises a
 
 For notebooks, :func:`explore` is the whole "render + preview + sliders"
 template: one compiled kernel, one reused plotter, ipywidgets sliders for the
-camera (yaw, right/down/forward) and the light.
+camera (yaw, right/down/forward) and the light: the point light, or in a
+scene with an area light (§11) the light grid with its light surface and the
+ceiling's opening (:func:`jaxrt.lights.move_area_light`).
 """
 
 from __future__ import annotations
@@ -38,10 +40,12 @@ import sys
 import textwrap
 from typing import Callable, Sequence
 
+import jax.numpy as jnp
 import numpy as np
 
 from .camera import Camera, move, move_light, rotate_yaw
 from .io import encode_srgb
+from .lights import move_area_light
 from .render import Settings, render
 from .scene import Scene
 
@@ -459,7 +463,8 @@ def show_images(
 
 #: Slider name -> (min, max, step, description). Camera moves are along the
 #: camera's own axes after the yaw turn (eq. 2-3); light moves are along the
-#: starting camera's axes (the report's WASDQE keys).
+#: starting camera's axes (the report's WASDQE keys). An area light's opening
+#: stops at the walls (see :func:`jaxrt.lights.move_area_light`).
 SLIDERS = {
     "yaw": (-1.0, 1.0, 0.05, "yaw (rad)"),
     "right": (-1.0, 1.0, 0.05, "cam right"),
@@ -513,9 +518,13 @@ class Explorer:
         cam = move(rotate_yaw(self.camera, yaw), right=right, down=down, forward=forward)
         if focal_scale != 1.0:
             cam = dataclasses.replace(cam, focal=self.camera.focal * np.float32(focal_scale))
-        scene = move_light(
-            self.scene, self.camera, right=light_right, down=light_down, forward=light_forward
-        )
+        if self.scene.area_light is None:
+            scene = move_light(
+                self.scene, self.camera, right=light_right, down=light_down, forward=light_forward
+            )
+        else:  # §11: the grid, its light surface and the ceiling's opening (lights.move_area_light)
+            step = self.camera.rotation @ jnp.asarray([light_right, light_down, light_forward], jnp.float32)
+            scene = move_area_light(self.scene, step)
         settings = self.settings
         if self.adjust is not None:
             scene, cam, settings = self.adjust(scene, cam, settings, **extra)
@@ -532,6 +541,8 @@ class Explorer:
         if self._plotter is None:
             self._plotter = plot_scene(scene, camera, image=image, window_size=self.preview_size)
         else:
+            if scene.area_light is not None:  # its light surface and opening move with it
+                _add_scene(self._plotter, scene, view="overview")
             _add_glyphs(self._plotter, scene, [camera], image, depth=0.8)
         return np.asarray(self._plotter.screenshot(return_img=True))[..., :3]
 

@@ -183,6 +183,52 @@ def test_explorer_moves_like_the_presets_without_recompiling():
     ex.close()
 
 
+def test_explorer_light_sliders_move_an_area_light_its_surface_and_the_opening():
+    # fig31: 16 uniform lights under an opening in the ceiling, closed by the light surface.
+    p = jaxrt.get_preset("fig31", 24, 24)
+    ex = pvw.Explorer(p.scene, p.camera, p.settings, show_preview=False)
+    still = ex.render()
+    R = np.asarray(p.camera.rotation)
+    v0 = np.asarray(p.scene.triangles.vertices)
+    emits = np.asarray(p.scene.materials.is_kind("emitter"))[np.asarray(p.scene.triangles.material)]
+    ceiling = np.all(np.abs(v0[..., 1] + 1) < 1e-6, axis=1) & ~emits  # the ceiling round the hole
+
+    def area(v):
+        return 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=-1).sum()
+
+    # Along the ceiling: light, light surface and opening move together.
+    scene, _, _ = ex.state(light_right=0.3, light_forward=0.2)
+    step = R @ np.array([0.3, 0.0, 0.2])
+    light = scene.area_light
+    np.testing.assert_allclose(light.corner, np.asarray(p.scene.area_light.corner) + step, atol=1e-6)
+    np.testing.assert_allclose(scene.light.position, light.centre, atol=1e-6)
+    v1 = np.asarray(scene.triangles.vertices)
+    np.testing.assert_allclose(v1[emits], v0[emits] + step, atol=1e-6)
+    # The hole moved with it: the ceiling still covers the rest of the box's top, exactly.
+    assert area(v1[ceiling]) == pytest.approx(area(v0[ceiling]), rel=1e-5)
+    hole = v1[emits][..., [0, 2]].reshape(-1, 2)
+    lo, hi = hole.min(0), hole.max(0)
+    for tri in v1[ceiling]:  # no ceiling triangle overlaps the moved opening
+        centre = tri.mean(0)[[0, 2]]
+        assert not np.all((centre > lo + 1e-6) & (centre < hi - 1e-6))
+    # "down" moves the light and its surface only.
+    scene, _, _ = ex.state(light_down=0.3)
+    v2 = np.asarray(scene.triangles.vertices)
+    np.testing.assert_allclose(v2[emits], v0[emits] + R @ np.array([0.0, 0.3, 0.0]), atol=1e-6)
+    np.testing.assert_array_equal(v2[~emits], v0[~emits])
+    # The rendered image follows (the light went right: the right half brightens), without recompiling.
+    size = jaxrt.render._cache_size()
+    moved = ex.render(light_right=0.3)
+    assert jaxrt.render._cache_size() == size, "moving the area light recompiled the kernel"
+    assert np.abs(moved - still).max() > 0.05
+    half = still.shape[1] // 2
+    gain = moved.mean(axis=(0, 2)) - still.mean(axis=(0, 2))
+    assert gain[half:].mean() > gain[:half].mean()
+    # The opening stops at the walls: a huge step leaves every ceiling triangle inside the box.
+    scene, _, _ = ex.state(light_right=50.0)
+    assert np.abs(np.asarray(scene.triangles.vertices)[..., 0]).max() <= 1 + 1e-6
+
+
 def test_explore_widget_has_the_sliders_and_raises_on_a_broken_first_frame():
     p = jaxrt.get_preset("fig02", 16, 16)
     ui = pvw.explore(p.scene, p.camera, p.settings, preview=False)
