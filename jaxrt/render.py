@@ -145,9 +145,13 @@ def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixe
 
 
 def _chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:
-    """``fn`` over ``arange(n)`` in chunks of at most ``chunk``, padded, via ``lax.map``."""
-    chunk = min(chunk, n)
-    n_chunks = math.ceil(n / chunk)
+    """``fn`` over ``arange(n)`` in chunks of at most ``chunk``, padded, via ``lax.map``.
+
+    The chunks are as equal as possible (``ceil(n / n_chunks)`` each), so the
+    padding is under one id per chunk, not up to a whole chunk's worth.
+    """
+    n_chunks = math.ceil(n / min(chunk, n))
+    chunk = math.ceil(n / n_chunks)
     ids = jnp.arange(n_chunks * chunk, dtype=jnp.int32)
     ids = jnp.minimum(ids, n - 1)  # padding repeats the last pixel, then is cut off
     if n_chunks == 1:

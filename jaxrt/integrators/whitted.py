@@ -487,11 +487,16 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
         else:
             carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: one_depth(c), carry)
         depth, n, buf, accum, segments, depth_reached = carry
-        # Past max_bounces: the void, weighted by what is still alive.
+        # Past max_bounces: the void, weighted by what is still alive, a
+        # batch at a time (the buffer's other rows hold nothing of this depth).
         read = (depth % 2) * C
-        left = _unpack(jax.lax.dynamic_slice_in_dim(buf, read, C))
-        drop = jnp.where(jnp.arange(C) < n, left.row, R)
-        accum = accum.at[drop].add(left.weight[:, None] * scene.void, mode="drop")
+
+        def void(j, accum):
+            left = _unpack(jax.lax.dynamic_slice_in_dim(buf, read + j * B, B))
+            drop = jnp.where(j * B + jnp.arange(B) < n, left.row, R)
+            return accum.at[drop].add(left.weight[:, None] * scene.void, mode="drop")
+
+        accum = jax.lax.fori_loop(0, (n + B - 1) // B, void, accum)
         return g_start + take, buf, accum, segments, depth_reached
 
     carry = (jnp.int32(0), buf, accum, segments, depth_reached)
