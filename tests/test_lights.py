@@ -166,3 +166,19 @@ def test_total_power_does_not_change_with_the_grid():
     srf = floor_points([(8.0, 8.0)])
     values = [float(grid_light(with_area(floor_scene(), n, n, False), srf, jnp.arange(1), 0)[0]) for n in (1, 4, 16)]
     np.testing.assert_allclose(values, values[0], rtol=1e-3)  # shape effects ~ (size/distance)^2
+
+
+def test_final_scene_presets_have_the_reports_settings():
+    """§12: fig39 is 2000 x 2000, 256 jittered lights, 20 bounces, min weight 1e-4,
+    jittered 16x AA on edges; fig38 (§12.1's benchmark) 250 x 250, 1 light, 15 bounces."""
+    final = jaxrt.get_preset("fig39")
+    light = final.scene.area_light
+    assert (final.camera.width, final.camera.height) == (2000, 2000)
+    assert (light.nx, light.ny, light.jittered) == (16, 16, True)
+    s = final.settings
+    assert (s.max_bounces, s.min_weight, str(s.aa)) == (20, 1e-4, "jittered:16")
+    assert final.scene.materials.has("semi_specular", "glass_fresnel", "mirror")
+    small = jaxrt.get_preset("fig38")
+    assert (small.camera.width, small.camera.height) == (250, 250)
+    assert (small.scene.area_light.nx, small.scene.area_light.ny) == (1, 1)
+    assert (small.settings.max_bounces, str(small.settings.aa)) == (15, "none")

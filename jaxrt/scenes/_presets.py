@@ -388,9 +388,10 @@ def _fig38(c):
     return final_scene(1, 1, False), c, FINAL.replace(max_bounces=15)
 
 
-@_figure("fig39", "the final scene: closed room, 256 jittered lights, 20 bounces (report 12)", (2000, 2000))
+@_figure("fig39", "the final scene: closed room, 256 jittered lights, 20 bounces, jittered 16x AA on edges (report 12)",
+         (2000, 2000))
 def _fig39(c):
-    return final_scene(16, 16, True), c, FINAL
+    return final_scene(16, 16, True), c, FINAL.replace(aa="jittered:16")
 
 
 PRESETS: dict[str, str] = {name: desc for name, (desc, _, _) in _FIGURES.items()}
