@@ -84,3 +84,18 @@ def peak_rss_mb() -> float:
     with open("/proc/self/status") as f:
         kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
     return kb / 1024
+
+
+def source_state() -> str:
+    """The commit measured, and which jaxrt files differ from it (the tree may be shared)."""
+    import pathlib
+
+    import jaxrt
+
+    root = pathlib.Path(jaxrt.__file__).parent.parent
+    git = lambda *args: subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)  # noqa: E731
+    head = git("rev-parse", "--short", "HEAD")
+    if head.returncode:
+        return f"{root} (not a git checkout; {os.environ.get('JAXRT_SOURCE', 'commit unknown')})"
+    dirty = git("status", "--porcelain", "--", "jaxrt").stdout.split()[1::2]
+    return f"commit {head.stdout.strip()}" + (f", uncommitted changes in {', '.join(dirty)}" if dirty else "")

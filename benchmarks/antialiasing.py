@@ -52,7 +52,7 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
 import jaxrt  # noqa: E402  (sets XLA flags before JAX starts)
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-from _harness import compile_time, header, median_ms, time_in_turns  # noqa: E402
+from _harness import compile_time, header, median_ms, source_state, time_in_turns  # noqa: E402
 
 from jaxrt import antialias  # noqa: E402
 from jaxrt.render import render_antialiased  # noqa: E402
@@ -80,19 +80,6 @@ def source_hash() -> str:
     for path in sorted(root.rglob("*.py")):
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
-
-
-def source_state() -> str:
-    """The commit measured, and which jaxrt files differ from it (the tree is shared)."""
-    import subprocess
-
-    root = pathlib.Path(jaxrt.__file__).parent.parent
-    git = lambda *args: subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)  # noqa: E731
-    head = git("rev-parse", "--short", "HEAD")
-    if head.returncode:
-        return f"{root} (not a git checkout; {os.environ.get('JAXRT_SOURCE', 'commit unknown')})"
-    dirty = git("status", "--porcelain", "--", "jaxrt").stdout.split()[1::2]
-    return f"commit {head.stdout.strip()}" + (f", uncommitted changes in {', '.join(dirty)}" if dirty else "")
 
 
 def reference(preset, samples: int, fresh: bool) -> np.ndarray:

@@ -98,6 +98,9 @@ import numpy as np  # noqa: E402
 from jaxrt import accel, shading, vec  # noqa: E402
 from jaxrt.render import render_image  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _harness import source_state  # noqa: E402
+
 _render_module = importlib.import_module("jaxrt.render")
 
 
@@ -446,12 +449,12 @@ def _tiles_build(n_devices: int):
     return build
 
 
-def _count_scope(fn, *args, scope: str) -> int:
-    """Equations (in all sub-jaxprs) whose ``jax.named_scope`` path names ``scope``."""
+def _count_eqns(fn, *args, where) -> int:
+    """Equations of ``fn``'s jaxpr (all sub-jaxprs included) for which ``where(eqn)`` holds."""
     def walk(jaxpr):
         n = 0
         for e in jaxpr.eqns:
-            n += scope in str(e.source_info.name_stack).replace("(", "/").replace(")", "/").split("/")
+            n += bool(where(e))
             for p in e.params.values():
                 for sub in p if isinstance(p, (tuple, list)) else (p,):
                     inner = getattr(sub, "jaxpr", sub)
@@ -462,30 +465,9 @@ def _count_scope(fn, *args, scope: str) -> int:
     return walk(jax.make_jaxpr(fn)(*args).jaxpr)
 
 
-def _count_primitive(fn, *args, primitive: str) -> int:
-    def walk(jaxpr):
-        n = 0
-        for e in jaxpr.eqns:
-            n += e.primitive.name == primitive
-            for p in e.params.values():
-                for sub in p if isinstance(p, (tuple, list)) else (p,):
-                    inner = getattr(sub, "jaxpr", sub)
-                    if hasattr(inner, "eqns"):
-                        n += walk(inner)
-        return n
-
-    return walk(jax.make_jaxpr(fn)(*args).jaxpr)
-
-
-def _source_state() -> str:
-    """The commit measured, and which jaxrt files differ from it (the tree is shared)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(jaxrt.__file__)))
-    git = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True)  # noqa: E731
-    head = git("rev-parse", "--short", "HEAD")
-    if head.returncode:
-        return f"{root} (not a git checkout)"
-    dirty = git("status", "--porcelain", "--", "jaxrt").stdout.split()[1::2]
-    return f"commit {head.stdout.strip()}" + (f", uncommitted changes in {', '.join(dirty)}" if dirty else "")
+def _in_scope(scope: str):
+    """``where`` for :func:`_count_eqns`: the equation's ``jax.named_scope`` path names ``scope``."""
+    return lambda e: scope in str(e.source_info.name_stack).replace("(", "/").replace(")", "/").split("/")
 
 
 def recursive(args) -> None:
@@ -599,8 +581,8 @@ def recursive(args) -> None:
         for name in ("fig16", "fig17", "fig29"):
             p = jaxrt.get_preset(name, 8, 8)
             fn = lambda sc, c, s=p.settings: render_image(sc, c, s)  # noqa: E731
-            refr = _count_scope(fn, p.scene, p.camera, scope="refraction")
-            loops = _count_primitive(fn, p.scene, p.camera, primitive="while")
+            refr = _count_eqns(fn, p.scene, p.camera, where=_in_scope("refraction"))
+            loops = _count_eqns(fn, p.scene, p.camera, where=lambda e: e.primitive.name == "while")
             kinds = sorted({k for k in ("mirror", "glass", "glass_fresnel", "semi_specular") if p.scene.materials.has(k)})
             print(f"| {name} ({', '.join(kinds)}) | preset | - | - | - | {refr} equations in 'refraction' scopes, "
                   f"{loops} while loops |")
@@ -778,7 +760,7 @@ def main(argv=None) -> int:
     print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]))
     print("machine: " + machine())
     if args.recursive:
-        print("source: " + _source_state())
+        print("source: " + source_state())
         recursive(args)
         print("\nload average after: %.2f" % os.getloadavg()[0])
         return 0
