@@ -46,7 +46,7 @@ class Settings:
       method: triangle test, ``"inverse"`` (§1) or ``"moller-trumbore"`` (§6).
       kernel: ``"fast"`` (:mod:`jaxrt.accel`) or ``"plain"`` (vmap of the
         one-ray reference functions).
-      chunk_size: pixels traced together; bounds peak memory.
+      chunk_size: pixels traced together (rounded down to a multiple of 64, at least 64); bounds peak memory.
       model: ``"report"`` (the report's formulas, approximations included) or
         ``"physical"`` (Lambert ``rho / pi``, exact Fresnel).
       max_bounces: bounces after the camera ray (§7); a path still going
@@ -144,14 +144,27 @@ def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixe
     return report.radiance(scene, o, d, settings, intersector, RandomContext(seed, pixel, sample, 0))
 
 
+#: Chunk and tile sizes are multiples of this (see :func:`_chunked`).
+CHUNK_ALIGN = 64
+
+
+def _aligned(size: int) -> int:
+    return math.ceil(size / CHUNK_ALIGN) * CHUNK_ALIGN
+
+
 def _chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:
     """``fn`` over ``arange(n)`` in chunks of at most ``chunk``, padded, via ``lax.map``.
 
-    The chunks are as equal as possible (``ceil(n / n_chunks)`` each), so the
-    padding is under one id per chunk, not up to a whole chunk's worth.
+    Every chunk is a whole number of :data:`CHUNK_ALIGN` ids (``chunk`` is
+    rounded down to one, and to at least one): XLA:CPU runs the elements left
+    over by a vector loop in a remainder loop that may round differently (a
+    fused multiply-add or not), and a pixel's value must not depend on where
+    in its chunk it falls. Within that, the chunks are as equal as possible,
+    so the padding is a few ids per chunk, not up to a whole chunk's worth.
     """
-    n_chunks = math.ceil(n / min(chunk, n))
-    chunk = math.ceil(n / n_chunks)
+    step = max(CHUNK_ALIGN, chunk // CHUNK_ALIGN * CHUNK_ALIGN)
+    n_chunks = math.ceil(n / step)
+    chunk = _aligned(math.ceil(n / n_chunks))
     ids = jnp.arange(n_chunks * chunk, dtype=jnp.int32)
     ids = jnp.minimum(ids, n - 1)  # padding repeats the last pixel, then is cut off
     if n_chunks == 1:
@@ -293,7 +306,7 @@ def render_tiles(
     # Tile k holds pixels k, k + T, k + 2T, ... (dealt like cards), so every
     # tile gets its share of the costly regions; at least one tile a device.
     n_tiles = min(n, max(math.ceil(n / min(tile_size, n)), len(devices)))
-    tile_size = math.ceil(n / n_tiles)
+    tile_size = _aligned(math.ceil(n / n_tiles))  # a whole number of chunk steps, as in _chunked
     show = n_tiles > 4 if progress is None else progress
     out = np.zeros((tile_size, n_tiles, 3), np.float32)  # [j, k]: pixel k + T j
     done = np.zeros((tile_size, n_tiles), bool)

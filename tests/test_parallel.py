@@ -27,7 +27,9 @@ def test_tiles_on_one_and_two_devices_are_bit_identical(fig29, branching):
     one = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=128, progress=False, seed=5)
     two = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=128, progress=False, seed=5, devices=jax.devices())
     np.testing.assert_array_equal(one, two)
-    np.testing.assert_allclose(one, np.asarray(render(p.scene, p.camera, s, 5)), atol=1e-5)
+    # Tiles and chunks are whole numbers of vector steps (render.CHUNK_ALIGN),
+    # so a pixel rounds the same wherever it falls: equal to render()'s frame too.
+    np.testing.assert_array_equal(one, np.asarray(render(p.scene, p.camera, s, 5)))
 
 
 @pytest.mark.parametrize("order", parallel.ORDERS)
