@@ -72,6 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import sampling
+from ._compact import compact
 from ._types import Array, Image
 from .scene import SceneError
 
@@ -302,10 +303,11 @@ def jittered_offset(n: int, seed, pixel: Array, k) -> tuple[Array, Array]:
 
 
 def sample_offset(spec: AntiAliasing, seed, pixel: Array, k) -> tuple[Array, Array]:
-    """Offset in the pixel of new ray ``k`` (traced) of uniform or jittered ``spec``, ``pixel``'s shape."""
+    """Offset in the pixel of new ray ``k`` (traced; broadcast with ``pixel``) of uniform or jittered ``spec``."""
     if spec.scheme == "uniform":
+        shape = jnp.broadcast_shapes(jnp.shape(pixel), jnp.shape(k))
         ox, oy = (jnp.asarray(o)[k] for o in uniform_offsets())
-        return jnp.broadcast_to(ox, pixel.shape), jnp.broadcast_to(oy, pixel.shape)
+        return jnp.broadcast_to(ox, shape), jnp.broadcast_to(oy, shape)
     return jittered_offset(spec.samples, seed, pixel, k)
 
 
@@ -361,19 +363,6 @@ def batch_pixels(spec: AntiAliasing, chunk_size: int) -> int:
     return max(1, batch_rays(chunk_size) // max(spec.rays_per_pixel, 1))
 
 
-def compact(mask: Array, size: int) -> Array:
-    """Indices of the True entries of ``mask (n,)`` in order, then ``n`` up to a static ``size >= n``.
-
-    ``jnp.nonzero(mask, size=size, fill_value=n)`` for ``size >= n``, at about
-    half its cost on XLA:CPU: one prefix sum (as an associative scan, which
-    compiles to far fewer passes than ``cumsum``'s) and one scatter.
-    """
-    n = mask.shape[0]
-    slot = jax.lax.associative_scan(jnp.add, mask.astype(jnp.int32)) - 1
-    slot = jnp.where(mask, slot, size)  # out of range: dropped
-    return jnp.full(size, n, jnp.int32).at[slot].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
-
-
 def _pixel_corners(pixel: Array, width: int) -> tuple[Array, Array]:
     """Top-left image position ``(x, y)`` of flat pixel ids, float32."""
     return (pixel % width).astype(jnp.float32), (pixel // width).astype(jnp.float32)
@@ -405,11 +394,8 @@ def supersample_pixels(
     if spec.scheme == "adaptive":
         return _adaptive(spec, trace, pixel, own, width, chunk_size, valid)
     P = pixel.shape[0]
-    if spec.scheme == "uniform":
-        ox, oy = (jnp.broadcast_to(jnp.asarray(o), (P, 8)) for o in uniform_offsets())
-    else:
-        ox, oy = jittered_offsets(spec.samples, seed, pixel)
-    n = ox.shape[1]
+    n = spec.rays_per_pixel
+    ox, oy = sample_offset(spec, seed, pixel[:, None], jnp.arange(n, dtype=jnp.int32))
     x0, y0 = _pixel_corners(pixel, width)
     px, py = x0[:, None] + ox, y0[:, None] + oy
     sample = jnp.broadcast_to(jnp.arange(1, n + 1, dtype=jnp.int32), (P, n))

@@ -284,8 +284,8 @@ def render_tiles(
     Tile ``k`` of ``T`` holds pixels ``k, k + T, k + 2T, ...``: pixels are
     dealt to tiles like cards, so every tile holds its share of the costly
     regions (mirrors, glass) and tiles cost about the same. Tiles have one
-    static size (``ceil(n / T)``, the last padded), so one executable serves
-    them all, and there are at least as many tiles as ``devices`` (default:
+    static size (``ceil(n / T)`` rounded up to :data:`CHUNK_ALIGN`, padded),
+    so one executable serves them all, and there are at least as many tiles as ``devices`` (default:
     the first device). Each device takes the next tile as soon as it is free
     (:func:`_work_queue`, the report's work queue); since which device ran a
     tile does not change it, the image is bit-identical whatever the device
@@ -346,7 +346,6 @@ def _work_queue(n_jobs: int, devices, run, collect, bar) -> bool:
     """
     import queue
     import threading
-
 
     todo: queue.SimpleQueue = queue.SimpleQueue()
     for k in range(n_jobs):
@@ -428,7 +427,8 @@ def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
 
     devices = list(devices) if devices else jax.devices()[:1]
     n = camera.width * camera.height
-    flat = np.array(frame, np.float32).reshape(n, 3)
+    frame_flat = np.asarray(frame, np.float32).reshape(n, 3)  # the workers read the frame's own colours
+    flat = frame_flat.copy()  # the result, updated as batches come in
     ids = np.flatnonzero(np.asarray(_select_pixels(jnp.asarray(frame), settings.aa))).astype(np.int32)
     P = min(antialias.batch_pixels(settings.aa, settings.chunk_size), n)
     padded = np.full(-(-ids.size // P) * P, n, np.int32)  # id n: padding, dropped
@@ -451,7 +451,6 @@ def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
         unsmoothed[batch[keep]] = False
         return int(keep.sum())
 
-    frame_flat = flat.copy()  # the workers read the frame's own colours, never the updated ones
     with tqdm(total=ids.size, unit="px", unit_scale=True, desc="anti-alias",
               disable=not (n_batches > 4 if progress is None else progress)) as bar:
         if not _work_queue(n_batches, devices, run, collect, bar):

@@ -82,19 +82,25 @@ def test_batch_over_light_positions_with_vmap():
     np.testing.assert_allclose(batch[1], np.asarray(render(moved, p.camera, p.settings)), atol=1e-5)
 
 
-def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
+def _ctrl_c_on_call(monkeypatch, name: str, call: int):
+    """Make ``jaxrt.render.<name>`` raise KeyboardInterrupt on its ``call``-th call (Ctrl-C then)."""
     render_module = importlib.import_module("jaxrt.render")  # jaxrt.render is the function
-    p = jaxrt.get_preset("fig14", 20, 20)
-    real = render_module._render_tile
+    real = getattr(render_module, name)
     calls = []
 
     def flaky(*args):
         calls.append(1)
-        if len(calls) == 3:
+        if len(calls) == call:
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(render_module, "_render_tile", flaky)
+    monkeypatch.setattr(render_module, name, flaky)
+    return render_module
+
+
+def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
+    p = jaxrt.get_preset("fig14", 20, 20)
+    render_module = _ctrl_c_on_call(monkeypatch, "_render_tile", 3)
     with pytest.raises(RenderInterrupted) as info:
         render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=100, progress=False)
     done = info.value.done
@@ -133,19 +139,9 @@ def test_tiles_deal_pixels_so_each_tile_gets_a_share_of_the_glass(fig29):
 
 
 def test_ctrl_c_during_anti_aliasing_keeps_the_whole_frame(monkeypatch):
-    render_module = importlib.import_module("jaxrt.render")
     p = jaxrt.get_preset("fig28", 24, 24)
     s = p.settings.replace(aa="jittered:4", chunk_size=64)  # small batches: several of them
-    real = render_module._supersample_tile
-    calls = []
-
-    def flaky(*args):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(*args)
-
-    monkeypatch.setattr(render_module, "_supersample_tile", flaky)
+    render_module = _ctrl_c_on_call(monkeypatch, "_supersample_tile", 2)
     plain = np.asarray(render(p.scene, p.camera, s.replace(aa="none")))
     with pytest.raises(RenderInterrupted) as info:
         render_module.render_tiles(p.scene, p.camera, s, progress=False)

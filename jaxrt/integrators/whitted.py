@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import optics, sampling
+from .._compact import compact
 from .._types import Array
 from ..shading import spawn, surface
 from ..lights import RandomContext
@@ -370,16 +371,8 @@ def _unpack(a: Array) -> _Pool:
 
 
 def _compaction(keep: Array) -> tuple[Array, Array]:
-    """``(order, count)``: the indices of the ``True`` entries of ``keep`` first, in order.
-
-    ``jnp.nonzero`` with a static size, written as an associative scan and one
-    scatter (XLA:CPU's cumulative sum is several times slower than the scan).
-    """
-    n = keep.shape[0]
-    k = keep.astype(jnp.int32)
-    before = jax.lax.associative_scan(jnp.add, k) - k
-    order = jnp.zeros(n, jnp.int32).at[jnp.where(keep, before, n)].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
-    return order, jnp.sum(k)
+    """``(order, count)``: the indices of the ``True`` entries of ``keep`` first, in order (then 0)."""
+    return compact(keep, keep.shape[0], fill=0), jnp.sum(keep, dtype=jnp.int32)
 
 
 def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: str, branch_u,
