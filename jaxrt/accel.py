@@ -98,11 +98,14 @@ class _Rays(NamedTuple):
     inv_dd: Array | None = None
 
 
-def _rays(o: Array, d: Array) -> tuple[_Rays, bool]:
+def _rays(o: Array, d) -> tuple[_Rays, bool]:
     # A (3,) origin stays three scalars: XLA then folds it into the per-triangle
     # constants instead of streaming three more arrays through every step.
+    # ``d`` is ``(N, 3)`` or already three ``(N,)`` components (see
+    # :func:`primary_ray_components`).
     shared = o.ndim == 1
-    return _Rays(o[..., 0], o[..., 1], o[..., 2], d[:, 0], d[:, 1], d[:, 2]), shared
+    dx, dy, dz = d if isinstance(d, (tuple, list)) else (d[:, 0], d[:, 1], d[:, 2])
+    return _Rays(o[..., 0], o[..., 1], o[..., 2], dx, dy, dz), shared
 
 
 # --------------------------------------------------------------------------
@@ -126,8 +129,8 @@ def pixel_centres(pixel: Array, width: int) -> tuple[Array, Array]:
     return col.astype(jnp.float32) + 0.5, row.astype(jnp.float32) + 0.5
 
 
-def primary_rays(camera, px: Array, py: Array) -> tuple[Array, Array]:
-    """:func:`jaxrt.camera.primary_rays`, written per component.
+def primary_ray_components(camera, px: Array, py: Array) -> tuple[Array, tuple[Array, Array, Array]]:
+    """:func:`jaxrt.camera.primary_rays`, written per component: ``o (3,)``, ``(dx, dy, dz)``.
 
     The camera's version builds ``(N, 3)`` local directions, multiplies them
     by the rotation (a matrix product XLA:CPU will not fuse) and normalises
@@ -143,7 +146,13 @@ def primary_rays(camera, px: Array, py: Array) -> tuple[Array, Array]:
     dy = R[1, 0] * lx + R[1, 1] * ly + R[1, 2] * f
     dz = R[2, 0] * lx + R[2, 1] * ly + R[2, 2] * f
     inv = jax.lax.rsqrt(dx * dx + dy * dy + dz * dz)
-    return camera.position, jnp.stack([dx * inv, dy * inv, dz * inv], axis=-1)
+    return camera.position, (dx * inv, dy * inv, dz * inv)
+
+
+def primary_rays(camera, px: Array, py: Array) -> tuple[Array, Array]:
+    """:func:`primary_ray_components` with the directions stacked to ``(N, 3)``."""
+    o, d = primary_ray_components(camera, px, py)
+    return o, jnp.stack(d, axis=-1)
 
 
 # --------------------------------------------------------------------------
@@ -434,14 +443,14 @@ class FastIntersector:
             def update(best, t, hit, prim):
                 return jnp.minimum(best, _pack(jnp.where(hit, t, jnp.inf), prim, mask))
 
-            carry = jnp.full(d.shape[:1], _MISS, jnp.int32)
+            carry = jnp.full(r.dx.shape, _MISS, jnp.int32)
         else:
 
             def update(best, t, hit, prim):
                 closer = hit & (t < best[0])  # strict: a tie keeps the lower id, like argmin
                 return jnp.where(closer, t, best[0]), jnp.where(closer, prim, best[1])
 
-            n = d.shape[0]
+            n = r.dx.shape[0]
             carry = (jnp.full(n, jnp.inf, jnp.float32), jnp.full(n, -1, jnp.int32))
         for scope, test, table, first, group in passes:
             with jax.named_scope(scope):
@@ -454,7 +463,7 @@ class FastIntersector:
         def update(blocked, t, hit, prim):
             return blocked | (hit & (t < t_max))
 
-        blocked = jnp.zeros(d.shape[:1], bool)
+        blocked = jnp.zeros(r.dx.shape, bool)
         for scope, test, table, first, group in passes:
             with jax.named_scope(scope):
                 blocked = _loop(test, table, first, group, r, shared, blocked, update)

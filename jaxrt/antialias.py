@@ -279,8 +279,8 @@ def jittered_offsets(n: int, seed, pixel: Array) -> tuple[Array, Array]:
     """§9.3, fig. 21: one random point in each cell of the ``rows x cols`` grid, ``(P, n)`` each.
 
     Sample ``k`` lies in row ``k // cols``, column ``k % cols``; its position
-    comes from :func:`jaxrt.sampling.uniform` with ``sample = k + 1`` (sample
-    0 is the pixel's own ray) on the pixel-jitter streams, so it depends only
+    comes from :func:`jaxrt.sampling.uniform_pair` with ``sample = k + 1`` (sample
+    0 is the pixel's own ray), so it depends only
     on ``(seed, pixel, k)``. Each offset is kept inside its float32 cell
     ``[c / cols, (c + 1) / cols)`` (rounding ``(c + u) / cols`` could land on
     the next cell's edge).
@@ -291,13 +291,13 @@ def jittered_offsets(n: int, seed, pixel: Array) -> tuple[Array, Array]:
 def jittered_offset(n: int, seed, pixel: Array, k) -> tuple[Array, Array]:
     """Sample ``k`` (an int32 array broadcasting with ``pixel``) of :func:`jittered_offsets`."""
     rows, cols = grid_shape(n)
-    ux = sampling.uniform(seed, pixel, k + 1, 0, sampling.STREAM_PIXEL_X)
-    uy = sampling.uniform(seed, pixel, k + 1, 0, sampling.STREAM_PIXEL_Y)
+    ux, uy = sampling.uniform_pair(seed, pixel, k + 1)
 
     def axis(cell, u, count):
         cell = cell.astype(jnp.float32)
         below = jnp.nextafter((cell + 1) / count, jnp.float32(0))  # last float32 inside the cell
-        return jnp.clip((cell + u) / count, cell / count, below)
+        # A multiply, not a division, per sample: the clip keeps the rounding in the cell.
+        return jnp.clip((cell + u) * jnp.float32(1.0 / count), cell / count, below)
 
     return axis(k % cols, ux, cols), axis(k // cols, uy, rows)
 

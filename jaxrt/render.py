@@ -132,14 +132,17 @@ def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixe
     ``pixel (N,)`` and ``sample`` (an integer, scalar or ``(N,)``) key the
     random numbers: each sample of a pixel gets its own streams.
     """
+    intersector = make_intersector(settings.kernel, settings.method)
+    bounces = whitted.needs_bounces(scene)  # static: diffuse scenes compile no bounce loop
+    if not bounces and report.components_supported(scene, settings):
+        return report.radiance_components(scene, camera, px, py, settings, intersector)
     if settings.kernel == "fast":
         from . import accel  # the same rays, generated in one elementwise pass
 
         o, d = accel.primary_rays(camera, px, py)
     else:
         o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
-    intersector = make_intersector(settings.kernel, settings.method)
-    if whitted.needs_bounces(scene):  # static: diffuse scenes compile no bounce loop
+    if bounces:
         return whitted.radiance(scene, o, d, settings, intersector, pixel, seed, sample_base=sample)
     return report.radiance(scene, o, d, settings, intersector, RandomContext(seed, pixel, sample, 0))
 

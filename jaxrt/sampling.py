@@ -9,14 +9,13 @@ bias 0.17 on its avalanche test), chained over the inputs; the notes in
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ._types import Array
 
 #: Distinct streams so that two uses at the same depth are independent.
 STREAM_BRANCH = 1
-STREAM_PIXEL_X = 2
-STREAM_PIXEL_Y = 3
 STREAM_LIGHT_X = 4
 STREAM_LIGHT_Y = 5
 
@@ -44,3 +43,22 @@ def uniform(seed, pixel, sample=0, depth=0, stream=0) -> Array:
     """A float32 in ``[0, 1)`` from the top 24 bits of the hash (exactly representable)."""
     bits = hash_ints(seed, pixel, sample, depth, stream) >> 8
     return bits.astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+
+
+def uniform_pair(seed, pixel, sample) -> tuple[Array, Array]:
+    """Two float32 in ``[0, 1)`` with 16 random bits each, from one hash of ``(seed, pixel, sample)``.
+
+    For positions inside a pixel (anti-aliasing), where 2**-16 of a pixel is
+    far finer than anything an image shows. One hash instead of two chains of
+    five: when ``sample`` is the only input that changes (a loop over a
+    pixel's samples), XLA hoists the ``(seed, pixel)`` part out of the loop
+    and each sample costs one :func:`lowbias32`. That was 13 % of a 16-sample
+    frame of the default scene (docs/performance.md).
+    """
+    h = hash_ints(seed, pixel, sample)
+    # Both halves are < 2**16, so as int32 the same value (XLA:CPU converts
+    # int32 to float natively, uint32 in several steps).
+    lo = jax.lax.bitcast_convert_type(h & jnp.uint32(0xFFFF), jnp.int32)
+    hi = jax.lax.bitcast_convert_type(h >> 16, jnp.int32)
+    scale = jnp.float32(1.0 / (1 << 16))
+    return lo.astype(jnp.float32) * scale, hi.astype(jnp.float32) * scale

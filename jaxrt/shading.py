@@ -61,6 +61,28 @@ class Surface(NamedTuple):
     extent: Array
 
 
+def primitive_table(scene) -> Array:
+    """``(P, 6)`` float32, one row per primitive (triangles, then spheres), all a hit needs:
+
+    triangles ``(nx, ny, nz, material, 0, extent)``, spheres
+    ``(cx, cy, cz, material, 1 / r, extent)``; ``extent`` is the largest
+    coordinate magnitude of the primitive (see :class:`Surface`).
+    """
+    rows = []
+    n_tri = scene.triangles.count
+    if n_tri:
+        tri = scene.triangles
+        extent = jnp.max(jnp.abs(tri.vertices), axis=(1, 2))[:, None]
+        rows.append(jnp.concatenate([tri.normal, tri.material[:, None].astype(jnp.float32),
+                                     jnp.zeros((n_tri, 1), jnp.float32), extent], axis=-1))
+    if scene.has_spheres:
+        sph = scene.spheres
+        extent = (jnp.max(jnp.abs(sph.center), axis=1) + sph.radius)[:, None]
+        rows.append(jnp.concatenate([sph.center, sph.material[:, None].astype(jnp.float32),
+                                     1.0 / sph.radius[:, None], extent], axis=-1))
+    return jnp.concatenate(rows)
+
+
 def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
     """Build the surface record of the closest hit ``hit`` of rays ``o + t d``.
 
@@ -75,20 +97,7 @@ def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
     point = o + t_safe[:, None] * d
     n_tri = scene.triangles.count
     prim = jnp.maximum(hit.prim, 0)
-    # Rows: triangles (nx, ny, nz, material, 0, extent),
-    #       spheres   (cx, cy, cz, material, 1/r, extent).
-    rows = []
-    if n_tri:
-        tri = scene.triangles
-        extent = jnp.max(jnp.abs(tri.vertices), axis=(1, 2))[:, None]
-        rows.append(jnp.concatenate([tri.normal, tri.material[:, None].astype(jnp.float32),
-                                     jnp.zeros((n_tri, 1), jnp.float32), extent], axis=-1))
-    if scene.has_spheres:
-        sph = scene.spheres
-        extent = (jnp.max(jnp.abs(sph.center), axis=1) + sph.radius)[:, None]
-        rows.append(jnp.concatenate([sph.center, sph.material[:, None].astype(jnp.float32),
-                                     1.0 / sph.radius[:, None], extent], axis=-1))
-    row = jnp.take(jnp.concatenate(rows), prim, axis=0, mode="clip")
+    row = jnp.take(primitive_table(scene), prim, axis=0, mode="clip")
     material = row[:, 3].astype(jnp.int32)  # exact: ids are far below 2**24
     if scene.has_spheres:
         sphere_n = (point - row[:, :3]) * row[:, 4:5]  # eq. 6: (p - c) / r

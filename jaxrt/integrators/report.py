@@ -9,11 +9,12 @@ compiles no shadow rays.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from .._types import Array
 from ..lights import RandomContext, grid_direct_light
-from ..shading import Surface, direct_light, surface
+from ..shading import SPAWN_EPS, Surface, direct_light, primitive_table, surface
 
 
 def local_colour(scene, srf: Surface, settings, intersector, rng: RandomContext | None = None) -> Array:
@@ -49,3 +50,105 @@ def radiance(scene, o: Array, d: Array, settings, intersector, rng: RandomContex
         emits = scene.materials.is_kind("emitter")[srf.material]
         colour = jnp.where(emits[:, None], scene.light.power, colour)
     return jnp.where(srf.hit[:, None], colour, scene.void)
+
+
+# --------------------------------------------------------------------------
+# The same integrator on three component arrays (the fast kernel)
+# --------------------------------------------------------------------------
+#
+# XLA:CPU compiles each fusion to one loop that computes every output element
+# on its own, and fuses cheap producers into every consumer. On ``(N, 3)``
+# arrays that is costly twice over: a consumer of one component (a slice)
+# recomputes the whole producer, all three components of it when they depend
+# on each other (the spawn offset needs ``max |p|``, the facing normal needs
+# ``n . d``), and stacking directions to ``(N, 3)`` for the surface record and
+# slicing them apart again for the loops is one more pass. Outside its two
+# intersection loops the 500 x 500 frame spent about 60 % of its time there.
+# Here every vector is three ``(N,)`` arrays from the camera to the shadow
+# ray, with the same formulas as :func:`jaxrt.shading.surface`,
+# :func:`jaxrt.shading.direct_light` and :func:`radiance`, so the image agrees
+# with theirs to float32 rounding (tests hold it to 1e-6); only the colour is
+# stacked, once, at the end. docs/performance.md has the measurements.
+
+
+def components_supported(scene, settings) -> bool:
+    """Whether :func:`radiance_components` renders this (static): point light, fast kernel."""
+    return settings.kernel == "fast" and scene.area_light is None
+
+
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def radiance_components(scene, camera, px: Array, py: Array, settings, intersector) -> Array:
+    """:func:`radiance` of the camera rays through ``px, py (N,)``, on component arrays -> ``(N, 3)``."""
+    from .. import accel
+
+    o, d = accel.primary_ray_components(camera, px, py)
+    hit = intersector.closest(scene, o, d)
+    found = jnp.isfinite(hit.t)
+    t = jnp.where(found, hit.t, 0.0)
+    prim = jnp.maximum(hit.prim, 0)
+    # Everything a hit needs from its primitive in one gathered row: the
+    # surface record's columns, then the albedo (a miss reads material 0's, as
+    # surface() makes it). One gather of a (P, 9) table costs one pass; a
+    # gather per column, one pass each.
+    material = jnp.concatenate([scene.triangles.material, scene.spheres.material]) if scene.has_spheres \
+        else scene.triangles.material
+    table = jnp.concatenate([primitive_table(scene), scene.materials.albedo[material]], axis=1)
+    row = jnp.take(table, prim, axis=0, mode="clip")
+
+    def column(k):
+        return row[:, k]
+
+    rho = jnp.where(found[:, None], row[:, 6:9], scene.materials.albedo[0])
+    if settings.shading == "flat":
+        colour = rho
+    else:
+        point = tuple(o[k] + t * d[k] for k in range(3))
+        normal = (column(0), column(1), column(2))
+        if scene.has_spheres:
+            inv_r = column(4)
+            sphere_n = tuple((point[k] - normal[k]) * inv_r for k in range(3))
+            if scene.triangles.count:
+                is_tri = prim < scene.triangles.count
+                normal = tuple(jnp.where(is_tri, normal[k], sphere_n[k]) for k in range(3))
+            else:
+                normal = sphere_n
+            n2 = _dot3(normal, normal)
+            scale = jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
+            normal = tuple(c * scale for c in normal)
+        flip = _dot3(normal, d) > 0
+        normal = tuple(jnp.where(flip, -c, c) for c in normal)
+
+        with jax.named_scope("direct_light"):  # the scopes direct_light() traces under
+            g = _irradiance_factor(scene, point, normal, t, found, column, settings, intersector)
+        D = scene.light.power * g[:, None]
+        if settings.model == "physical":
+            colour = rho * (D / jnp.pi + scene.ambient)
+        else:
+            colour = rho * (D + scene.ambient)
+    if scene.materials.has("emitter"):
+        emits = jnp.take(scene.materials.is_kind("emitter")[material], prim, mode="clip") & found
+        colour = jnp.where(emits[:, None], scene.light.power, colour)
+    return jnp.where(found[:, None], colour, scene.void)
+
+
+def _irradiance_factor(scene, point, normal, t, found, column, settings, intersector) -> Array:
+    """``max(r . n, 0) / (4 pi r^2)``, 0 in shadow: eq. 4 without the light's power, ``(N,)``."""
+    light = scene.light.position
+    to_light = tuple(light[k] - point[k] for k in range(3))
+    r2 = _dot3(to_light, to_light)
+    inv_r = jax.lax.rsqrt(r2)
+    cos = jnp.maximum(_dot3(tuple(c * inv_r for c in to_light), normal), 0.0)
+    g = cos / (4 * jnp.pi * r2)
+    if not settings.shadows:
+        return g
+    with jax.named_scope("shadow_rays"):
+        extent = jnp.where(found, column(5), 0.0)
+        p_max = jnp.maximum(jnp.maximum(jnp.abs(point[0]), jnp.abs(point[1])), jnp.abs(point[2]))
+        offset = jnp.maximum(jnp.maximum(p_max, t), extent) * SPAWN_EPS  # shading.spawn
+        # From the light's end, as in shading.direct_light: one shared origin.
+        segment = tuple(point[k] + offset * normal[k] - light[k] for k in range(3))
+        blocked = intersector.occluded(scene, light, segment, jnp.ones_like(t))
+    return jnp.where(blocked, 0.0, g)
