@@ -358,9 +358,16 @@ def _pad(table: Array, n: int) -> Array:
 
 
 def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, shared: bool,
-          carry, update):
-    """Fold ``update(carry, t, hit, prim)`` over every row of ``table``, ``group`` rows per step."""
+          carry, update, keep: Array | None = None):
+    """Fold ``update(carry, t, hit, prim)`` over every row of ``table``, ``group`` rows per step.
+
+    ``keep (count,)`` bool, if given, names the rows that may matter: only
+    those are visited (in increasing order, so ties resolve as without it),
+    in a loop whose trip count is their number.
+    """
     count = table.shape[0]
+    if keep is not None:
+        return _kept_loop(test, table, first_id, group, r, shared, carry, update, keep)
     group, n_groups = _groups(count, group)
     table = _pad(table, group * n_groups)
 
@@ -374,6 +381,95 @@ def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, sha
         return carry
 
     return jax.lax.fori_loop(0, n_groups, step, carry)
+
+
+def _kept_loop(test, table, first_id, group, r, shared, carry, update, keep):
+    count = table.shape[0]
+    group = min(group, count)
+    # The kept rows' indices first, in order (a prefix sum, not a sort).
+    slot = jnp.where(keep, jnp.cumsum(keep.astype(jnp.int32)) - 1, count)
+    order = jnp.zeros(count, jnp.int32).at[slot].set(jnp.arange(count, dtype=jnp.int32), mode="drop")
+    kept = jnp.sum(keep.astype(jnp.int32))
+
+    def step(g, carry):
+        for i in range(group):
+            # Past the last kept row, repeat it: the same t and id change nothing.
+            j = order[jnp.maximum(jnp.minimum(g * group + i, kept - 1), 0)]
+            row = jax.lax.dynamic_index_in_dim(table, j, keepdims=False)
+            t, inside = test(row, r, shared)
+            carry = update(carry, t, inside & (t > 0), first_id + j)
+        return carry
+
+    return jax.lax.fori_loop(0, (kept + group - 1) // group, step, carry)
+
+
+# --------------------------------------------------------------------------
+# Culling: which triangles can a batch of rays meet at all
+# --------------------------------------------------------------------------
+#
+# The loops above test every ray against every triangle. Two cheap,
+# conservative tests take triangles out of a loop when no ray of it can hit
+# them; the hits that remain are the same, so the image is too.
+#
+# * Camera rays of a chunk: the chunk's pixel rows span [y_lo, y_hi]; a
+#   triangle wholly in front of the camera projects to the screen as the
+#   triangle of its projected vertices, so one whose projected rows miss the
+#   span (grown by a pixel and by the edge slack) meets none of the chunk's
+#   rays. A triangle reaching behind the camera's plane is always kept.
+# * Shadow segments from the light L to camera-ray hits: a segment between
+#   two points strictly on one side of a triangle's plane cannot cross it.
+#   When L and the camera are strictly on one side and every vertex of the
+#   scene (and every sphere's box) is on that side or on the plane, every
+#   surface point is too, and a hit is pushed off its surface toward the
+#   camera's side (shading.spawn), so every segment end is on the light's
+#   side: the triangle blocks nothing. Those are the walls of a room lit and
+#   seen from inside. (The camera matters: seen from outside, a closed box
+#   lit from inside has its outer faces in shadow, and a hit on one is pushed
+#   outward, across the plane.) The one approximation: a hit within the
+#   spawn offset (2**-13 relative) of such a plane, on a surface meeting it
+#   at an angle, is pushed by up to that offset along its own normal, so
+#   along the contact line its segment might have crossed the plane inside
+#   the triangle; at that distance the answer is one of rounding either way.
+#   Bounce rays arrive from any side, so the bounce loop does not cull.
+
+#: Relative tolerance of the plane test (of the largest coordinate): far above
+#: float32 rounding of a signed distance, far below ``shading.SPAWN_EPS``.
+PLANE_TOL = 2.0**-18
+
+
+def camera_keep(scene, camera, y_lo: Array, y_hi: Array) -> Array:
+    """``(T,)`` bool: triangles a camera ray through image rows ``[y_lo, y_hi]`` may hit."""
+    v = scene.triangles.vertices
+    # Camera rays are R (x - W/2, y - H/2, f): a point's image row follows from R^-1 (v - C)
+    # (R^T for the cameras jaxrt builds; the inverse keeps any invertible R right).
+    local = jnp.einsum("ij,tkj->tki", jnp.linalg.inv(camera.rotation), v - camera.position)
+    a, b, c = local[..., 0], local[..., 1], local[..., 2]
+    size = jnp.max(jnp.abs(local), axis=(1, 2))
+    front = jnp.all(c > 2.0**-10 * size[:, None], axis=1)
+    sy = camera.height / 2 + camera.focal * b / jnp.where(front[:, None], c, 1.0)
+    lo, hi = jnp.min(sy, axis=1), jnp.max(sy, axis=1)
+    margin = 1.0 + 2.0**-10 * (hi - lo)
+    return ~front | ((lo - margin <= y_hi) & (hi + margin >= y_lo))
+
+
+def shadow_keep(scene, light: Array, viewer: Array) -> Array:
+    """``(T,)`` bool: triangles that may block a shadow segment from ``light`` to the hit of a
+    ray from ``viewer`` (the camera's position)."""
+    v = scene.triangles.vertices
+    n = jnp.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    points = v.reshape(-1, 3)
+    if scene.has_spheres:
+        sph = scene.spheres
+        corners = jnp.asarray([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], jnp.float32)
+        points = jnp.concatenate([points, (sph.center[:, None] + sph.radius[:, None, None] * corners).reshape(-1, 3)])
+    scale = jnp.maximum(jnp.max(jnp.abs(points)), jnp.maximum(jnp.max(jnp.abs(light)), jnp.max(jnp.abs(viewer))))
+    tol = PLANE_TOL * scale * jnp.sqrt(jnp.sum(n * n, axis=1))  # distances below are |n| times too big
+    side_l = jnp.sum(n * (light - v[:, 0]), axis=1)
+    side_c = jnp.sum(n * (viewer - v[:, 0]), axis=1)
+    side_p = (points[None] - v[:, None, 0]) @ n[:, :, None]  # (T, V, 1)
+    s = jnp.sign(side_l)
+    same = (jnp.abs(side_l) > tol) & (s * side_c > tol) & jnp.all(s[:, None] * side_p[..., 0] >= -tol[:, None], axis=1)
+    return ~same
 
 
 # --------------------------------------------------------------------------
@@ -433,7 +529,7 @@ class FastIntersector:
             r = r._replace(inv_dd=1.0 / (r.dx * r.dx + r.dy * r.dy + r.dz * r.dz))
         return passes, r, shared
 
-    def closest(self, scene, o: Array, d: Array) -> geometry.Hit:
+    def closest(self, scene, o: Array, d: Array, keep: Array | None = None) -> geometry.Hit:
         passes, r, shared = self._passes(scene, o, d)
         k = _id_bits(scene.triangles.count + scene.spheres.count)
         packed = self.pack and k <= MAX_ID_BITS
@@ -454,10 +550,11 @@ class FastIntersector:
             carry = (jnp.full(n, jnp.inf, jnp.float32), jnp.full(n, -1, jnp.int32))
         for scope, test, table, first, group in passes:
             with jax.named_scope(scope):
-                carry = _loop(test, table, first, group, r, shared, carry, update)
+                kept = keep if scope == "triangle_test" else None
+                carry = _loop(test, table, first, group, r, shared, carry, update, kept)
         return _unpack(carry, mask) if packed else geometry.Hit(*carry)
 
-    def occluded(self, scene, o: Array, d: Array, t_max: Array) -> Array:
+    def occluded(self, scene, o: Array, d: Array, t_max: Array, keep: Array | None = None) -> Array:
         passes, r, shared = self._passes(scene, o, d)
 
         def update(blocked, t, hit, prim):
@@ -466,7 +563,8 @@ class FastIntersector:
         blocked = jnp.zeros(r.dx.shape, bool)
         for scope, test, table, first, group in passes:
             with jax.named_scope(scope):
-                blocked = _loop(test, table, first, group, r, shared, blocked, update)
+                kept = keep if scope == "triangle_test" else None
+                blocked = _loop(test, table, first, group, r, shared, blocked, update, kept)
         return blocked
 
     def occluded_to_rect(self, scene, o: Array, rect, u: Array, v: Array, candidates=None) -> Array:

@@ -121,21 +121,29 @@ def render_pixels(scene: Scene, camera: Camera, settings: Settings, pixel: Array
     else:
         px = (pixel % camera.width).astype(jnp.float32) + 0.5
         py = (pixel // camera.width).astype(jnp.float32) + 0.5
-    return render_points(scene, camera, settings, px, py, pixel, seed)
+    return render_points(scene, camera, settings, px, py, pixel, seed, in_pixel=True)
 
 
-def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixel, seed=0, sample=0) -> Array:
+def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixel, seed=0, sample=0, *,
+                  in_pixel: bool = False) -> Array:
     """Colour ``(N, 3)`` of camera rays through image positions ``px, py (N,)``.
 
     Positions are continuous pixel coordinates (``x + 0.5`` is the centre of
     column ``x``), so anti-aliasing can trace any point inside a pixel.
     ``pixel (N,)`` and ``sample`` (an integer, scalar or ``(N,)``) key the
     random numbers: each sample of a pixel gets its own streams.
+    ``in_pixel=True`` promises that every position lies in its ``pixel``
+    (borders included); the fast kernel then skips the triangles whose image
+    misses the rows of the batch's pixels.
     """
     intersector = make_intersector(settings.kernel, settings.method)
     bounces = whitted.needs_bounces(scene)  # static: diffuse scenes compile no bounce loop
     if not bounces and report.components_supported(scene, settings):
-        return report.radiance_components(scene, camera, px, py, settings, intersector)
+        rows = None
+        if in_pixel:  # two integer reductions over ids, not over positions still to be computed
+            rows = ((jnp.min(pixel) // camera.width).astype(jnp.float32),
+                    (jnp.max(pixel) // camera.width + 1).astype(jnp.float32))
+        return report.radiance_components(scene, camera, px, py, settings, intersector, rows)
     if settings.kernel == "fast":
         from . import accel  # the same rays, generated in one elementwise pass
 
@@ -143,7 +151,8 @@ def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixe
     else:
         o, d = primary_rays(camera, px, py)  # o (3,) shared by all camera rays
     if bounces:
-        return whitted.radiance(scene, o, d, settings, intersector, pixel, seed, sample_base=sample)
+        with jax.named_scope("bounces"):  # tests look for it (and for its absence)
+            return whitted.radiance(scene, o, d, settings, intersector, pixel, seed, sample_base=sample)
     return report.radiance(scene, o, d, settings, intersector, RandomContext(seed, pixel, sample, 0))
 
 
@@ -230,7 +239,8 @@ def render_antialiased(scene: Scene, camera: Camera, settings: Settings, seed=0,
 
 def _tracer(scene, camera, settings, seed):
     """``render_points`` as the ``trace(px, py, pixel, sample)`` that :mod:`jaxrt.antialias` takes."""
-    return lambda px, py, pixel, sample: render_points(scene, camera, settings, px, py, pixel, seed, sample)
+    return lambda px, py, pixel, sample: render_points(scene, camera, settings, px, py, pixel, seed, sample,
+                                                       in_pixel=True)
 
 
 _render_jit = jax.jit(render_image, static_argnames="settings")

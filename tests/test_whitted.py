@@ -39,12 +39,16 @@ def test_diffuse_scene_compiles_no_bounce_loop_whatever_max_bounces():
     scene, camera, s = preset("fig14", 8)
     program = lambda **kw: str(jax.make_jaxpr(lambda sc, c: render_image(sc, c, s.replace(**kw)))(scene, camera))  # noqa: E731
     assert program(max_bounces=20) == program(max_bounces=0)
-    assert "while" not in primitives(render_image, scene, camera, settings=s.replace(max_bounces=20))
+    # (The intersection loops are while loops too, since culling gives them a
+    # trip count known only at run time; the bounce loop has its own scope.)
+    assert "bounces" not in scopes_of(render_image, scene, camera, settings=s.replace(max_bounces=20))
+    assert "triangle_test" in scopes_of(render_image, scene, camera, settings=s.replace(max_bounces=20))
 
 
 def test_mirror_scene_has_a_loop_but_no_refraction():
     scene, camera, s = preset("fig16", 8)
     assert "while" in primitives(render_image, scene, camera, settings=s)
+    assert "bounces" in scopes_of(render_image, scene, camera, settings=s)
     assert "refraction" not in scopes_of(render_image, scene, camera, settings=s)
     scene, camera, s = preset("fig17", 8)
     assert "refraction" in scopes_of(render_image, scene, camera, settings=s)

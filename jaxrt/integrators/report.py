@@ -80,28 +80,33 @@ def _dot3(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def radiance_components(scene, camera, px: Array, py: Array, settings, intersector) -> Array:
-    """:func:`radiance` of the camera rays through ``px, py (N,)``, on component arrays -> ``(N, 3)``."""
+def radiance_components(scene, camera, px: Array, py: Array, settings, intersector, rows=None) -> Array:
+    """:func:`radiance` of the camera rays through ``px, py (N,)``, on component arrays -> ``(N, 3)``.
+
+    ``rows = (y_lo, y_hi)``, if given, bounds ``py``: triangles whose image
+    lies outside those rows are skipped (:func:`jaxrt.accel.camera_keep`).
+    """
     from .. import accel
 
     o, d = accel.primary_ray_components(camera, px, py)
-    hit = intersector.closest(scene, o, d)
+    keep = accel.camera_keep(scene, camera, *rows) if rows is not None and scene.triangles.count else None
+    hit = intersector.closest(scene, o, d, keep=keep)
     found = jnp.isfinite(hit.t)
     t = jnp.where(found, hit.t, 0.0)
     prim = jnp.maximum(hit.prim, 0)
-    # Everything a hit needs from its primitive in one gathered row: the
-    # surface record's columns, then the albedo (a miss reads material 0's, as
-    # surface() makes it). One gather of a (P, 9) table costs one pass; a
-    # gather per column, one pass each.
+    # What a hit needs from its primitive: the surface record's columns, then
+    # the albedo, gathered by primitive (a miss reads material 0's, as
+    # surface() makes it). Gathered as one (N, 9) array, each pass that reads
+    # a column reads the whole row: the 16-sample frame cost 17 % more CPU
+    # time than with one (N,) gather per column.
     material = jnp.concatenate([scene.triangles.material, scene.spheres.material]) if scene.has_spheres \
         else scene.triangles.material
     table = jnp.concatenate([primitive_table(scene), scene.materials.albedo[material]], axis=1)
-    row = jnp.take(table, prim, axis=0, mode="clip")
 
     def column(k):
-        return row[:, k]
+        return jnp.take(table[:, k], prim, mode="clip")
 
-    rho = jnp.where(found[:, None], row[:, 6:9], scene.materials.albedo[0])
+    rho = jnp.where(found[:, None], jnp.take(table[:, 6:9], prim, axis=0, mode="clip"), scene.materials.albedo[0])
     if settings.shading == "flat":
         colour = rho
     else:
@@ -122,7 +127,7 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
         normal = tuple(jnp.where(flip, -c, c) for c in normal)
 
         with jax.named_scope("direct_light"):  # the scopes direct_light() traces under
-            g = _irradiance_factor(scene, point, normal, t, found, column, settings, intersector)
+            g = _irradiance_factor(scene, point, normal, t, found, column, settings, intersector, o)
         D = scene.light.power * g[:, None]
         if settings.model == "physical":
             colour = rho * (D / jnp.pi + scene.ambient)
@@ -134,8 +139,10 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
     return jnp.where(found[:, None], colour, scene.void)
 
 
-def _irradiance_factor(scene, point, normal, t, found, column, settings, intersector) -> Array:
+def _irradiance_factor(scene, point, normal, t, found, column, settings, intersector, viewer) -> Array:
     """``max(r . n, 0) / (4 pi r^2)``, 0 in shadow: eq. 4 without the light's power, ``(N,)``."""
+    from .. import accel
+
     light = scene.light.position
     to_light = tuple(light[k] - point[k] for k in range(3))
     r2 = _dot3(to_light, to_light)
@@ -150,5 +157,6 @@ def _irradiance_factor(scene, point, normal, t, found, column, settings, interse
         offset = jnp.maximum(jnp.maximum(p_max, t), extent) * SPAWN_EPS  # shading.spawn
         # From the light's end, as in shading.direct_light: one shared origin.
         segment = tuple(point[k] + offset * normal[k] - light[k] for k in range(3))
-        blocked = intersector.occluded(scene, light, segment, jnp.ones_like(t))
+        keep = accel.shadow_keep(scene, light, viewer) if scene.triangles.count else None
+        blocked = intersector.occluded(scene, light, segment, jnp.ones_like(t), keep=keep)
     return jnp.where(blocked, 0.0, g)
