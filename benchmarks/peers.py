@@ -19,8 +19,10 @@ runs in the thread that makes it).
 
 Timing: both renderers are compiled and warmed up first (compile times
 apart), then runs alternate between them, ``--rounds`` rounds of
-``--repeats`` back-to-back frames each; the median is reported, and the ratio
-is Mitsuba's median over jaxrt's. Rays per second count camera and shadow
+``--repeats`` back-to-back frames each, every batch after one untimed frame
+of its own (the first frame after the other renderer's batch waits for its
+worker threads to wake while the other's still spin: 2-4 ms at 1 spp); the
+median is reported, and the ratio is Mitsuba's median over jaxrt's. Rays per second count camera and shadow
 rays (two per sample). Error: mean absolute and RMS difference from a float64
 NumPy reference (``tests/reference.py``), averaged over an
 ``--reference-side`` squared grid of points in every pixel (what a
@@ -185,15 +187,23 @@ def main() -> None:
             compiled(scene, preset.camera).block_until_ready()
             j2_render()
             m_render(1)
+            # Each batch starts with one untimed render, for every renderer
+            # alike: the first frame after the other renderer's batch pays
+            # for its worker threads waking up (and the other's still
+            # spinning), 2-4 ms at 1 spp here; the steady state is what a
+            # user rendering frames or samples back to back gets.
             for r in range(args.rounds):
+                compiled(scene, preset.camera).block_until_ready()
                 for _ in range(args.repeats):
                     t0 = time.perf_counter()
                     compiled(scene, preset.camera).block_until_ready()
                     j_times.append(time.perf_counter() - t0)
+                j2_render()
                 for _ in range(args.repeats):
                     t0 = time.perf_counter()
                     j2_render()
                     j2_times.append(time.perf_counter() - t0)
+                m_render(1)
                 for k in range(args.repeats):
                     t0 = time.perf_counter()
                     m_render(2 + r * args.repeats + k)
