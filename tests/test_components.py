@@ -203,3 +203,23 @@ def test_a_box_lit_inside_and_seen_outside_keeps_its_walls_and_its_shadow():
     seen = np.asarray(old).max(axis=1) > 0
     assert seen.mean() > 0.1
     np.testing.assert_allclose(new[seen], 0.1 * 0.75, rtol=1e-5)  # ambient only: albedo 0.75 x 0.1
+
+
+def test_gradients_flow_through_the_component_path():
+    # Reverse mode through the culled loops (their trip counts are run-time
+    # values, but they carry no differentiable value): the image is linear in
+    # the light's power, so the gradient must equal a finite difference up to
+    # float32 rounding of a sum of ~2000 terms of order 1 (1e-3 relative).
+    p = jaxrt.get_preset("fig14", 24, 24)
+    light = p.scene.light
+
+    def total(position, power):
+        scene = p.scene.replace(light=light.__class__(position, power))
+        return jnp.sum(jaxrt.render_image(scene, p.camera, p.settings))
+
+    d_position, d_power = jax.jit(jax.grad(total, argnums=(0, 1)))(light.position, light.power)
+    assert np.isfinite(np.asarray(d_position)).all() and np.abs(np.asarray(d_position)).max() > 0
+    step = jnp.asarray([1.0, 0.0, 0.0])
+    value = jax.jit(total)  # (jitted: eager frames compile every op on its own)
+    fd = (value(light.position, light.power + step) - value(light.position, light.power - step)) / 2
+    np.testing.assert_allclose(float(d_power[0]), float(fd), rtol=1e-3)
