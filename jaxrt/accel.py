@@ -366,41 +366,34 @@ def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, sha
     in a loop whose trip count is their number.
     """
     count = table.shape[0]
-    if keep is not None:
-        return _kept_loop(test, table, first_id, group, r, shared, carry, update, keep)
-    group, n_groups = _groups(count, group)
-    table = _pad(table, group * n_groups)
+    if keep is None:
+        group, n_groups = _groups(count, group)
+        table = _pad(table, group * n_groups)
+
+        def row_and_id(j):  # padding repeats the last row, whose id the test repeats too
+            return j, jnp.minimum(j, count - 1)
+    else:
+        group = min(group, count)
+        # The kept rows' indices first, in order (a prefix sum, not a sort).
+        slot = jnp.where(keep, jnp.cumsum(keep.astype(jnp.int32)) - 1, count)
+        order = jnp.zeros(count, jnp.int32).at[slot].set(jnp.arange(count, dtype=jnp.int32), mode="drop")
+        kept = jnp.sum(keep.astype(jnp.int32))
+        n_groups = (kept + group - 1) // group
+
+        def row_and_id(j):  # past the last kept row, repeat it: the same t and id change nothing
+            k = order[jnp.maximum(jnp.minimum(j, kept - 1), 0)]
+            return k, k
 
     def step(g, carry):
         for i in range(group):  # unrolled: a few primitives per pass over the rays
-            j = g * group + i
-            row = jax.lax.dynamic_index_in_dim(table, j, keepdims=False)
+            row_index, prim = row_and_id(g * group + i)
+            row = jax.lax.dynamic_index_in_dim(table, row_index, keepdims=False)
             t, inside = test(row, r, shared)
             hit = inside & (t > 0)
-            carry = update(carry, t, hit, first_id + jnp.minimum(j, count - 1))
+            carry = update(carry, t, hit, first_id + prim)
         return carry
 
     return jax.lax.fori_loop(0, n_groups, step, carry)
-
-
-def _kept_loop(test, table, first_id, group, r, shared, carry, update, keep):
-    count = table.shape[0]
-    group = min(group, count)
-    # The kept rows' indices first, in order (a prefix sum, not a sort).
-    slot = jnp.where(keep, jnp.cumsum(keep.astype(jnp.int32)) - 1, count)
-    order = jnp.zeros(count, jnp.int32).at[slot].set(jnp.arange(count, dtype=jnp.int32), mode="drop")
-    kept = jnp.sum(keep.astype(jnp.int32))
-
-    def step(g, carry):
-        for i in range(group):
-            # Past the last kept row, repeat it: the same t and id change nothing.
-            j = order[jnp.maximum(jnp.minimum(g * group + i, kept - 1), 0)]
-            row = jax.lax.dynamic_index_in_dim(table, j, keepdims=False)
-            t, inside = test(row, r, shared)
-            carry = update(carry, t, inside & (t > 0), first_id + j)
-        return carry
-
-    return jax.lax.fori_loop(0, (kept + group - 1) // group, step, carry)
 
 
 # --------------------------------------------------------------------------

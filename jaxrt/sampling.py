@@ -52,8 +52,9 @@ def uniform_pair(seed, pixel, sample) -> tuple[Array, Array]:
     far finer than anything an image shows. One hash instead of two chains of
     five: when ``sample`` is the only input that changes (a loop over a
     pixel's samples), XLA hoists the ``(seed, pixel)`` part out of the loop
-    and each sample costs one :func:`lowbias32`. That was 13 % of a 16-sample
-    frame of the default scene (docs/performance.md).
+    and each sample costs one :func:`lowbias32`. The default scene's 16-sample
+    frame took 81.0 ms with two chains and 75.6 ms with this
+    (``benchmarks/direct_light.py``, docs/performance.md).
     """
     h = hash_ints(seed, pixel, sample)
     # Both halves are < 2**16, so as int32 the same value (XLA:CPU converts

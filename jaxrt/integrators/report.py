@@ -97,8 +97,9 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
     # What a hit needs from its primitive: the surface record's columns, then
     # the albedo, gathered by primitive (a miss reads material 0's, as
     # surface() makes it). Gathered as one (N, 9) array, each pass that reads
-    # a column reads the whole row: the 16-sample frame cost 17 % more CPU
-    # time than with one (N,) gather per column.
+    # a column reads the whole row: the 16-sample frame cost 154 against 132
+    # ms of CPU with one (N,) gather per column (interleaved A/B runs, see
+    # docs/performance.md).
     material = jnp.concatenate([scene.triangles.material, scene.spheres.material]) if scene.has_spheres \
         else scene.triangles.material
     table = jnp.concatenate([primitive_table(scene), scene.materials.albedo[material]], axis=1)
