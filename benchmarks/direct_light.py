@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import resource
 import sys
 import time
 
@@ -91,11 +90,6 @@ VARIANTS = {
 }
 
 
-def cpu_seconds() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--size", type=int, default=500)
@@ -135,12 +129,12 @@ def main() -> None:
         for _ in range(args.rounds):
             for name, (compiled, _, _) in runs.items():
                 compiled(scene, preset.camera).block_until_ready()  # untimed: threads awake
-                c0 = cpu_seconds()
+                c0 = time.process_time()
                 for _ in range(args.repeats):
                     t0 = time.perf_counter()
                     compiled(scene, preset.camera).block_until_ready()
                     wall[name].append(time.perf_counter() - t0)
-                cpu[name].append((cpu_seconds() - c0) / args.repeats)
+                cpu[name].append((time.process_time() - c0) / args.repeats)
         for name, (_, seconds, image) in runs.items():
             centre = f"{errors(image, centre_ref)[0]:.2e}" if spp == 1 else "-"
             print(f"| {spp} | {name} | {np.median(wall[name]) * 1e3:.1f} | {np.median(cpu[name]) * 1e3:.1f} | "
