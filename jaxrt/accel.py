@@ -103,8 +103,11 @@ def _rays(o: Array, d) -> tuple[_Rays, bool]:
     # constants instead of streaming three more arrays through every step.
     # ``d`` is ``(N, 3)`` or already three ``(N,)`` components (see
     # :func:`primary_ray_components`).
-    shared = o.ndim == 1
+    # ``o`` may also be three ``(N,)`` components (the bounce loop's rays).
     dx, dy, dz = d if isinstance(d, (tuple, list)) else (d[:, 0], d[:, 1], d[:, 2])
+    if isinstance(o, (tuple, list)):
+        return _Rays(o[0], o[1], o[2], dx, dy, dz), False
+    shared = o.ndim == 1
     return _Rays(o[..., 0], o[..., 1], o[..., 2], dx, dy, dz), shared
 
 

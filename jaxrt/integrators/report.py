@@ -141,7 +141,10 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
 
 
 def _irradiance_factor(scene, point, normal, t, found, column, settings, intersector, viewer) -> Array:
-    """``max(r . n, 0) / (4 pi r^2)``, 0 in shadow: eq. 4 without the light's power, ``(N,)``."""
+    """``max(r . n, 0) / (4 pi r^2)``, 0 in shadow: eq. 4 without the light's power, ``(N,)``.
+
+    ``viewer``: where the rays that found these points started (the camera),
+    for :func:`jaxrt.accel.shadow_keep`; ``None`` culls nothing."""
     from .. import accel
 
     light = scene.light.position
@@ -158,6 +161,6 @@ def _irradiance_factor(scene, point, normal, t, found, column, settings, interse
         offset = jnp.maximum(jnp.maximum(p_max, t), extent) * SPAWN_EPS  # shading.spawn
         # From the light's end, as in shading.direct_light: one shared origin.
         segment = tuple(point[k] + offset * normal[k] - light[k] for k in range(3))
-        keep = accel.shadow_keep(scene, light, viewer) if scene.triangles.count else None
+        keep = accel.shadow_keep(scene, light, viewer) if scene.triangles.count and viewer is not None else None
         blocked = intersector.occluded(scene, light, segment, jnp.ones_like(t), keep=keep)
     return jnp.where(blocked, 0.0, g)

@@ -42,8 +42,9 @@ import jax.numpy as jnp
 from .. import optics, sampling
 from .._compact import compact
 from .._types import Array
-from ..shading import spawn, surface
 from ..lights import RandomContext
+from ..shading import SPAWN_EPS, primitive_table, spawn, surface
+from . import report
 from .report import local_colour
 
 #: Kinds that make a ray continue; a scene with none of them compiles no loop.
@@ -155,6 +156,168 @@ def _shade_split(scene, p: Paths, settings, intersector, seed=0, depth=0):
             refl_w = jnp.where(is_fresnel, 1.0 - T, refl_w)
         inside_after = jnp.where(is_glass | kind("glass_fresnel"), ori.entering, p.inside)
     return contribution, Child(refl_org, refl_dir, w * refl_w, p.inside), Child(refr_org, refr_dir, w * refr_w, inside_after)
+
+
+# --------------------------------------------------------------------------
+# One bounce on component arrays (the fast kernel with a point light)
+# --------------------------------------------------------------------------
+#
+# What integrators/report.py does for the direct-light frame, for a bounce:
+# every vector is three ``(B,)`` arrays, from the ray to its two children,
+# with the formulas of :func:`_shade_split` (and of ``shading.surface``,
+# ``optics`` and ``report.local_colour`` behind it) in the same order, so the
+# two agree to float32 rounding. On ``(B, 3)`` arrays XLA:CPU recomputes a
+# whole vector producer in each consumer of one of its components (the spawn
+# offset, the facing normal, the refraction's dot products); here each
+# component is computed once. docs/performance.md has the measurements.
+
+
+def _components(scene, settings, intersector) -> bool:
+    """Whether a bounce is shaded by :func:`_shade_components` (static): the fast kernel's
+    intersector, which takes rays as components, and a point light."""
+    return report.components_supported(scene, settings) and getattr(intersector, "name", None) == "fast"
+
+
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+#: Columns of :func:`_bounce_table` after ``primitive_table``'s six.
+_ALBEDO, _REFLECTANCE, _IOR, _ABSORPTION = 6, 9, 10, 11
+
+
+def _bounce_table(scene) -> Array:
+    """``(P, 12)`` per primitive: :func:`jaxrt.shading.primitive_table`'s six columns, then its
+    material's albedo (3), semi-specular reflectance, index of refraction and absorption."""
+    mats = scene.materials
+    material = jnp.concatenate([scene.triangles.material, scene.spheres.material]) if scene.has_spheres \
+        else scene.triangles.material
+    props = jnp.concatenate([mats.albedo, mats.reflectance[:, None], mats.ior[:, None], mats.absorption[:, None]], 1)
+    return jnp.concatenate([primitive_table(scene), props[material]], axis=1)
+
+
+def _shade_components(scene, o, d, weight, inside, alive, settings, intersector):
+    """:func:`_shade_split` for rays ``o + t d`` given as components: ``d`` three ``(B,)``
+    arrays, ``o`` three ``(B,)`` arrays or one ``(3,)`` origin shared by all.
+
+    Returns ``(contribution, reflected, refracted)``, the contribution as three
+    ``(B,)`` components and the children as
+    :class:`Child` with component tuples for ``origin`` and ``direction``.
+    Shadow rays are not culled (``accel.shadow_keep``): on fig. 29 culling them
+    at depth 0 or in the bounce loop gave bit-identical images and no speed-up.
+    """
+    mats = scene.materials
+    hit = intersector.closest(scene, o, d)
+    found = jnp.isfinite(hit.t)
+    t = jnp.where(found, hit.t, 0.0)
+    prim = jnp.maximum(hit.prim, 0)
+    table = _bounce_table(scene)
+
+    def column(k):
+        return jnp.take(table[:, k], prim, mode="clip")
+
+    o = tuple(o) if isinstance(o, (tuple, list)) else (o[0], o[1], o[2])
+    point = tuple(o[k] + t * d[k] for k in range(3))
+    normal = (column(0), column(1), column(2))
+    if scene.has_spheres:  # eq. 6, (p - c) / r, normalised as shading.surface does
+        inv_r = column(4)
+        sphere_n = tuple((point[k] - normal[k]) * inv_r for k in range(3))
+        if scene.triangles.count:
+            is_tri = prim < scene.triangles.count
+            normal = tuple(jnp.where(is_tri, normal[k], sphere_n[k]) for k in range(3))
+        else:
+            normal = sphere_n
+        n2 = _dot3(normal, normal)
+        scale = jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
+        normal = tuple(c * scale for c in normal)
+    geometric = normal
+    flip = _dot3(normal, d) > 0
+    facing = tuple(jnp.where(flip, -c, c) for c in normal)
+    extent = jnp.where(found, column(5), 0.0)
+    material = jnp.where(found, column(3).astype(jnp.int32), 0)
+
+    def kind(*names):  # a static test of the material id, False on a miss
+        rows = [i for i, k in enumerate(mats.kinds) if k in names]
+        out = jnp.zeros(material.shape, bool)
+        for i in rows:
+            out = out | (material == i)
+        return out & found
+
+    def offset(toward):  # shading.spawn's origin offset along a normal
+        p_max = jnp.maximum(jnp.maximum(jnp.abs(point[0]), jnp.abs(point[1])), jnp.abs(point[2]))
+        return toward * jnp.maximum(jnp.maximum(p_max, t), extent) * SPAWN_EPS
+
+    w = jnp.where(alive, weight, 0.0)
+
+    # What this hit gives its pixel now.
+    local_weight = jnp.where(kind("diffuse"), 1.0, 0.0)
+    if mats.has("semi_specular"):
+        local_weight = jnp.where(kind("semi_specular"), column(_REFLECTANCE), local_weight)
+    if mats.has("diffuse", "semi_specular"):
+        rho = [column(_ALBEDO + k) for k in range(3)]
+        if settings.shading == "flat":
+            colour = rho
+        else:
+            with jax.named_scope("direct_light"):  # the scopes shading.direct_light traces under
+                g = report._irradiance_factor(scene, point, facing, t, found, column, settings, intersector, None)
+            ambient = scene.ambient
+            colour = []
+            for k in range(3):
+                D = scene.light.power[k] * g
+                colour.append(rho[k] * (D / jnp.pi + ambient[k]) if settings.model == "physical"
+                              else rho[k] * (D + ambient[k]))
+        colour = [local_weight * c for c in colour]
+    else:
+        colour = [jnp.zeros_like(t)] * 3
+    if mats.has("emitter"):
+        emits = kind("emitter")
+        colour = [jnp.where(emits, scene.light.power[k], colour[k]) for k in range(3)]
+    # Three arrays, not one (B, 3): stacked, XLA:CPU would assemble them in an
+    # unvectorised concatenation that recomputes all of this per element.
+    contribution = tuple(w * jnp.where(found, colour[k], scene.void[k]) for k in range(3))
+
+    # Reflected child (eq. 7 about the facing normal).
+    refl_w = jnp.where(kind("mirror"), 1.0, 0.0)
+    if mats.has("semi_specular"):
+        refl_w = jnp.where(kind("semi_specular"), 1.0 - column(_REFLECTANCE), refl_w)
+    nd = _dot3(facing, d)
+    refl_dir = tuple(d[k] - 2.0 * nd * facing[k] for k in range(3))
+    up = offset(+1)
+    refl_org = tuple(point[k] + up * facing[k] for k in range(3))
+    zero = jnp.zeros_like(w)
+    if not mats.has(*REFRACTIVE_KINDS):  # static: no refraction code at all
+        return contribution, Child(refl_org, refl_dir, w * refl_w, inside), Child(refl_org, refl_dir, zero, inside)
+
+    with jax.named_scope("refraction"):
+        ior = column(_IOR)
+        c = _dot3(d, geometric)  # optics.orient
+        entering = c < 0
+        ori_n = tuple(jnp.where(entering, g, -g) for g in geometric)
+        eta = jnp.where(entering, 1.0 / ior, ior / 1.0)
+        cos_o = jnp.abs(c)
+        cos_i = jnp.clip(-_dot3(d, ori_n), 0.0, 1.0)  # optics.refract
+        k2 = optics.cos2_transmitted(cos_i, eta)
+        tir = k2 < 0
+        a = eta * cos_i - jnp.sqrt(jnp.maximum(k2, 0.0))
+        dn = _dot3(ori_n, d)
+        refr_dir = tuple(jnp.where(tir, d[k] - 2.0 * dn * ori_n[k], eta * d[k] + a * ori_n[k]) for k in range(3))
+        down = offset(-1)
+        refr_org = tuple(point[k] + down * ori_n[k] for k in range(3))
+        loss = jnp.where(entering, column(_ABSORPTION), 0.0)
+        is_glass = kind("glass")
+        refr_w = jnp.where(is_glass & ~tir, 1.0 - loss, 0.0)
+        refl_w = jnp.where(is_glass & tir, 1.0, refl_w)
+        if mats.has("glass_fresnel"):
+            if settings.model == "physical":
+                T = 1.0 - optics.fresnel_dielectric(cos_o, eta).r
+            else:
+                T = jnp.clip(optics.cos2_transmitted(cos_o, eta), 0.0, 1.0)
+            T = jnp.where(tir, 0.0, T)
+            is_fresnel = kind("glass_fresnel")
+            refr_w = jnp.where(is_fresnel, T * (1.0 - loss), refr_w)
+            refl_w = jnp.where(is_fresnel, 1.0 - T, refl_w)
+        inside_after = jnp.where(is_glass | kind("glass_fresnel"), entering, inside)
+    return contribution, Child(refl_org, refl_dir, w * refl_w, inside), Child(refr_org, refr_dir, w * refr_w, inside_after)
 
 
 def _shade_live(scene, p: Paths, settings, intersector, seed, depth, capacity: int):
@@ -274,7 +437,8 @@ def _aligned_take(rows_window: Array, avail, size: int) -> Array:
 def _next_rays(pair, rows, valid, depth, mode: str, k: int, min_weight, branch_u):
     """A batch's children as next-depth candidates: ``(chosen, keep)``.
 
-    ``pair = (reflected, refracted)`` :class:`Child` of the batch's ``B`` rays.
+    ``pair = (reflected, refracted)`` :class:`Child` of the batch's ``B`` rays
+    (vectors as component tuples, every leaf ``(B,)``).
     ``mode``: ``"single"`` (no glass_fresnel: at most one child), ``"stochastic"``
     (one child drawn by weight, ``branch_u(rows, depth)`` its uniforms, given
     the sum of both weights), ``"tree"`` (both children; per path the ``k``
@@ -286,14 +450,12 @@ def _next_rays(pair, rows, valid, depth, mode: str, k: int, min_weight, branch_u
     refl, refr = pair
     if mode == "single":
         one = refl.weight > 0
-        pick = lambda a, b: jnp.where(one.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        chosen = Child(*(pick(a, b) for a, b in zip(refl, refr)))._replace(weight=refl.weight + refr.weight)
+        chosen = jax.tree.map(lambda a, b: jnp.where(one, a, b), refl, refr)._replace(weight=refl.weight + refr.weight)
         c = 1
     elif mode == "stochastic":
         total = refl.weight + refr.weight
         one = branch_u(rows, depth) * total < refl.weight
-        pick = lambda a, b: jnp.where(one.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        chosen = Child(*(pick(a, b) for a, b in zip(refl, refr)))._replace(weight=total)
+        chosen = jax.tree.map(lambda a, b: jnp.where(one, a, b), refl, refr)._replace(weight=total)
         c = 1
     else:
         chosen = pair
@@ -334,40 +496,42 @@ def _take(chosen, rows, stream, order) -> "_Pool":
     order = order.astype(jnp.uint32)  # non-negative: shifts, not signed division
     i = order >> (c - 1)
     if c == 1:
-        child = Child(*(a[i] for a in fields))
+        child = jax.tree.map(lambda a: a[i], fields)
     else:
         refl, refr = fields
         second = (order & 1) == 1
-        child = Child(*(jnp.where(second.reshape((-1,) + (1,) * (a.ndim - 1)), b[i], a[i]) for a, b in zip(refl, refr)))
+        child = jax.tree.map(lambda a, b: jnp.where(second, b[i], a[i]), refl, refr)
     return _Pool(child.origin, child.direction, child.weight, child.inside, stream[i], rows[i])
 
 
 class _Pool(NamedTuple):
     """Rays of the bounce loop, flat and ordered by path (a path's rays are contiguous)."""
 
-    origin: Array  # (C, 3)
-    direction: Array  # (C, 3)
+    origin: tuple  # three (C,) components
+    direction: tuple  # three (C,) components, unit
     weight: Array  # (C,)
     inside: Array  # (C,) bool
     stream: Array  # (C,) uint32
     row: Array  # (C,) int32: the path (row of accum) the ray belongs to; -1 none
 
 
-#: Columns of a packed pool row: origin, direction, weight, inside, stream, row
-#: (the integers bit-cast): one gather and one store per batch instead of six.
-_POOL_COLUMNS = 10
+def _pool_slice(buf: _Pool, start, size: int) -> _Pool:
+    """Entries ``[start, start + size)`` of a pool buffer (each component its own array)."""
+    return jax.tree.map(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size), buf)
 
 
-def _pack(p: _Pool) -> Array:
-    f = lambda x: jax.lax.bitcast_convert_type(x, jnp.float32)  # noqa: E731
-    return jnp.concatenate(
-        [p.origin, p.direction, p.weight[:, None], p.inside.astype(jnp.float32)[:, None],
-         f(p.stream)[:, None], f(p.row)[:, None]], 1)
+def _pool_store(buf: _Pool, part: _Pool, start) -> _Pool:
+    """``buf`` with ``part`` written from entry ``start`` on (in place: one update per array)."""
+    return jax.tree.map(lambda a, b: jax.lax.dynamic_update_slice_in_dim(a, b, start, 0), buf, part)
 
 
-def _unpack(a: Array) -> _Pool:
-    return _Pool(a[:, 0:3], a[:, 3:6], a[:, 6], a[:, 7] > 0,
-                 jax.lax.bitcast_convert_type(a[:, 8], jnp.uint32), jax.lax.bitcast_convert_type(a[:, 9], jnp.int32))
+def _split3(v: Array) -> tuple[Array, Array, Array]:
+    return v[:, 0], v[:, 1], v[:, 2]
+
+
+def _as_components(ch: Child) -> Child:
+    """A :class:`Child` of ``(B, 3)`` vectors as one of component tuples."""
+    return ch._replace(origin=_split3(ch.origin), direction=_split3(ch.direction))
 
 
 def _compaction(keep: Array) -> tuple[Array, Array]:
@@ -396,8 +560,19 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
     segments, depth_reached`` updated, the void already added for rays still
     alive after the last bounce.
     """
-    R = accum.shape[0]
+    R = accum[0].shape[0]  # accum: three (R,) components
     c = 1 if mode != "tree" else 2  # children per ray
+
+    def shade(rays: _Pool, valid, depth):
+        """``(contribution, reflected, refracted)`` of a batch, all as components."""
+        if _components(scene, settings, intersector):
+            return _shade_components(scene, rays.origin, rays.direction, rays.weight, rays.inside, valid,
+                                     settings, intersector)
+        paths = Paths(jnp.stack(rays.origin, 1), jnp.stack(rays.direction, 1), rays.weight, rays.inside, valid,
+                      rays.stream)
+        contribution, refl, refr = _shade_split(scene, paths, settings, intersector, seed, depth)
+        return (_split3(contribution), *(_as_components(ch) for ch in (refl, refr)))
+
     P_g = min(settings.compact, R)  # paths per group
     W = P_g * min(c, k)  # the group's depth-1 rays at most
     B = max(2 * k, min(TRACE_BATCH, P_g * k))  # rays per trace batch
@@ -408,12 +583,13 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
     order, n_first = _compaction(keep)
     order = jnp.concatenate([order, jnp.zeros((W + 1,), order.dtype)])
     first_row = jnp.where(jnp.arange(order.shape[0]) < n_first, order // first[1], -1)
-    buf = jnp.zeros((2 * C, _POOL_COLUMNS), jnp.float32)
+    z = jnp.zeros(2 * C)
+    buf = _Pool((z, z, z), (z, z, z), z, jnp.zeros(2 * C, bool), jnp.zeros(2 * C, jnp.uint32),
+                jnp.zeros(2 * C, jnp.int32))
 
     def fetch(buf, read, start, n):
         """The next batch of the list in ``buf`` at ``read``: ``(rays, how many to take)``."""
-        window = jax.lax.dynamic_slice_in_dim(buf, read + start, B + 1)
-        rays = _unpack(window)
+        rays = _pool_slice(buf, read + start, B + 1)
         return rays, _aligned_take(rays.row, n - start, B)
 
     def one_depth(carry):
@@ -423,10 +599,14 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
 
         def write(buf, accum, pending):
             """Add a batch's contributions to its paths; store its kept children (compacted)."""
-            contribution, drop, nxt, rows, stream, order, offset = pending
-            accum = accum.at[drop].add(contribution, mode="drop")
-            buf = jax.lax.dynamic_update_slice_in_dim(
-                buf, _pack(_take((nxt, c), rows, stream, order)), write_at + offset, 0)
+            contribution, drop, nxt, rows, stream, order, offset, kept = pending
+            accum = tuple(a.at[drop].add(v, mode="drop") for a, v in zip(accum, contribution))
+
+            def piece(j, buf):  # B of the kept children: most batches keep fewer than B of their c B
+                part = _take((nxt, c), rows, stream, jax.lax.dynamic_slice_in_dim(order, j * B, B))
+                return _pool_store(buf, part, write_at + offset + j * B)
+
+            buf = jax.lax.fori_loop(0, (kept + B - 1) // B, piece, buf)
             return buf, accum
 
         def one_batch(carry):
@@ -438,8 +618,7 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
             buf, accum = write(buf, accum, pending)
             rays = jax.tree.map(lambda a: a[:B], rays)
             valid = jnp.arange(B) < take
-            paths = Paths(rays.origin, rays.direction, rays.weight, rays.inside, valid, rays.stream)
-            contribution, refl, refr = _shade_split(scene, paths, settings, intersector, seed, depth)
+            contribution, refl, refr = shade(rays, valid, depth)
             drop = jnp.where(valid, rays.row, R)  # invalid entries are dropped by the scatters
             segments = segments.at[drop].add(1, mode="drop")
             depth_reached = depth_reached.at[drop].max(depth, mode="drop")
@@ -447,15 +626,17 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
             order, kept = _compaction(keep)
             # The next batch is read after this step's write (from the other
             # half): reading before it would make XLA copy the buffer.
-            pending = (contribution, drop, nxt[0], rays.row, rays.stream, order, n_next)
+            pending = (contribution, drop, nxt[0], rays.row, rays.stream, order, n_next, kept)
             start = start + take
             rays, take = fetch(buf, read, start, n)
             return start, n_next + kept, buf, accum, segments, depth_reached, rays, take, pending
 
         rays, take = fetch(buf, read, 0, n)
-        none = Child(jnp.zeros((B, 3)), jnp.zeros((B, 3)), jnp.zeros(B), jnp.zeros(B, bool))
-        nothing = (jnp.zeros((B, 3)), jnp.full((B,), R, jnp.int32), (none, none) if c == 2 else none,
-                   jnp.full((B,), -1, jnp.int32), jnp.zeros((B,), jnp.uint32), jnp.zeros(c * B, jnp.int32), jnp.int32(0))
+        z = jnp.zeros(B)
+        none = Child((z, z, z), (z, z, z), z, jnp.zeros(B, bool))
+        nothing = ((z, z, z), jnp.full((B,), R, jnp.int32), (none, none) if c == 2 else none,
+                   jnp.full((B,), -1, jnp.int32), jnp.zeros((B,), jnp.uint32), jnp.zeros(c * B, jnp.int32), jnp.int32(0),
+                   jnp.int32(0))
         c0 = (jnp.int32(0), jnp.int32(0), buf, accum, segments, depth_reached, rays, take, nothing)
         carry = jax.lax.while_loop(lambda c: c[0] < n, one_batch, c0)
         _, n_next, buf, accum, segments, depth_reached, _, _, pending = carry
@@ -472,8 +653,8 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
         take = jnp.where(avail <= W, avail, 1 + jnp.argmax(paths_before > P_g)).astype(jnp.int32)
         # ``first`` is an operand of the loop, so XLA stores it; gathered here
         # (next to the shading, the gather recomputed the children per column).
-        group = _pack(_take(first, rows0, stream0, jax.lax.dynamic_slice_in_dim(order, g_start, W)))
-        buf = jax.lax.dynamic_update_slice_in_dim(buf, group, C, 0)  # depth 1 reads half 1
+        group = _take(first, rows0, stream0, jax.lax.dynamic_slice_in_dim(order, g_start, W))
+        buf = _pool_store(buf, group, C)  # depth 1 reads half 1
         carry = (jnp.int32(1), take, buf, accum, segments, depth_reached)
         if settings.early_exit:
             carry = jax.lax.while_loop(lambda c: (c[0] <= settings.max_bounces) & (c[1] > 0), one_depth, carry)
@@ -485,9 +666,9 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
         read = (depth % 2) * C
 
         def void(j, accum):
-            left = _unpack(jax.lax.dynamic_slice_in_dim(buf, read + j * B, B))
+            left = _pool_slice(buf, read + j * B, B)
             drop = jnp.where(j * B + jnp.arange(B) < n, left.row, R)
-            return accum.at[drop].add(left.weight[:, None] * scene.void, mode="drop")
+            return tuple(a.at[drop].add(left.weight * v, mode="drop") for a, v in zip(accum, scene.void))
 
         accum = jax.lax.fori_loop(0, (n + B - 1) // B, void, accum)
         return g_start + take, buf, accum, segments, depth_reached
@@ -517,6 +698,8 @@ def radiance(
     stochastic = settings.branching == "stochastic" and splits
     S = settings.spp if stochastic else 1
     K = 1 if (stochastic or not splits) else settings.slots
+    components = _components(scene, settings, intersector) and (settings.max_bounces == 0 or settings.compact)
+    camera_o = o
 
     o = jnp.broadcast_to(o, d.shape)
     pix = jnp.repeat(pixel, S)  # (N*S,) pixel of each sample
@@ -539,19 +722,28 @@ def radiance(
         return _select(ch, row_stream, settings.min_weight, n_rows, K)
 
     # Depth 0: every camera ray is live.
-    contribution, refl, refr = _shade_split(scene, start, settings, intersector, seed, 0)
-    ch = Children(*(jnp.stack([a, b], 1) for a, b in zip(refl, refr)))
-    accum = contribution
+    if components:
+        d0 = start.direction
+        o0 = camera_o if camera_o.ndim == 1 else _split3(start.origin)  # a shared origin stays (3,)
+        contribution, refl, refr = _shade_components(
+            scene, o0, _split3(d0), start.weight, start.inside, start.alive, settings, intersector)
+    else:
+        contribution, refl, refr = _shade_split(scene, start, settings, intersector, seed, 0)
+        contribution = _split3(contribution)
+    accum = contribution  # three (n_paths,) components
     segments = jnp.ones((n_paths,), jnp.int32)
     depth_reached = jnp.zeros((n_paths,), jnp.int32)
     if settings.max_bounces == 0:  # a continuing ray ends in the void
-        accum = accum + ch.weight.sum(1)[:, None] * scene.void
+        left = refl.weight + refr.weight
+        accum = tuple(a + left * v for a, v in zip(accum, scene.void))
     else:
         if not settings.compact:  # every path, every bounce
+            ch = Children(*(jnp.stack([a, b], 1) for a, b in zip(refl, refr)))
             all_rows = jnp.arange(n_paths)
             paths = select(ch, 0, all_rows, stream)  # (n_paths * K,) slots
             a, sg, dp = _bounces(scene, paths, settings, intersector, seed, all_rows, K, select)
-            accum, segments, depth_reached = accum + a, segments + sg, jnp.maximum(depth_reached, dp)
+            accum = tuple(accum[k] + a[:, k] for k in range(3))
+            segments, depth_reached = segments + sg, jnp.maximum(depth_reached, dp)
         else:
             mode = "single" if not splits else ("stochastic" if stochastic else "tree")
 
@@ -559,12 +751,14 @@ def radiance(
                 r = jnp.maximum(rows, 0)
                 return sampling.uniform(seed, pix[r], sample[r], depth, sampling.STREAM_BRANCH)
 
+            if not components:
+                refl, refr = _as_components(refl), _as_components(refr)
             accum, segments, depth_reached = _wavefront(
                 scene, (refl, refr), stream, settings, intersector, seed, K, mode, branch_u, accum, segments,
                 depth_reached
             )
 
-    colour = accum.reshape(N, S, 3).mean(1)
+    colour = jnp.stack(accum, 1).reshape(N, S, 3).mean(1)
     if return_stats:
         return colour, Stats(depth_reached.reshape(N, S).max(1), segments.reshape(N, S).sum(1))
     return colour
