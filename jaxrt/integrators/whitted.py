@@ -540,7 +540,7 @@ def _compaction(keep: Array) -> tuple[Array, Array]:
 
 
 def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: str, branch_u,
-               accum, segments, depth_reached):
+               accum, segments, depth_reached, stats: bool = True):
     """Depths 1..max_bounces for the ``R`` paths of the chunk, one depth at a time.
 
     ``ch0``: the camera rays' children, ``(reflected, refracted)``. The live rays of a depth form a
@@ -557,8 +557,9 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
     on the batching: a ray's arithmetic is the same in any batch, a path's
     children are chosen from its own rays only, and its contributions are
     added in the same order (depth, then ray order). Returns ``accum,
-    segments, depth_reached`` updated, the void already added for rays still
-    alive after the last bounce.
+    segments, depth_reached`` updated (the last two only if ``stats``: XLA
+    keeps a loop's scatters even when nothing reads their result), the void
+    already added for rays still alive after the last bounce.
     """
     R = accum[0].shape[0]  # accum: three (R,) components
     c = 1 if mode != "tree" else 2  # children per ray
@@ -597,9 +598,8 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
         read = (depth % 2) * C
         write_at = C - read
 
-        def write(buf, accum, pending):
+        def write(buf, accum, contribution, drop, nxt, rows, stream, order, offset, kept):
             """Add a batch's contributions to its paths; store its kept children (compacted)."""
-            contribution, drop, nxt, rows, stream, order, offset, kept = pending
             accum = tuple(a.at[drop].add(v, mode="drop") for a, v in zip(accum, contribution))
 
             def piece(j, buf):  # B of the kept children: most batches keep fewer than B of their c B
@@ -610,37 +610,29 @@ def _wavefront(scene, ch0, stream0, settings, intersector, seed, k: int, mode: s
             return buf, accum
 
         def one_batch(carry):
-            start, n_next, buf, accum, segments, depth_reached, rays, take, pending = carry
-            # The previous batch's results, carried here so that XLA stores
-            # them: scattered or gathered in the step that computes them, the
-            # shading arithmetic was fused into the (unvectorised) scatter and
-            # gather loops, once per element and column.
-            buf, accum = write(buf, accum, pending)
+            start, n_next, buf, accum, segments, depth_reached, rays, take = carry
             rays = jax.tree.map(lambda a: a[:B], rays)
             valid = jnp.arange(B) < take
             contribution, refl, refr = shade(rays, valid, depth)
             drop = jnp.where(valid, rays.row, R)  # invalid entries are dropped by the scatters
-            segments = segments.at[drop].add(1, mode="drop")
-            depth_reached = depth_reached.at[drop].max(depth, mode="drop")
+            if stats:
+                segments = segments.at[drop].add(1, mode="drop")
+                depth_reached = depth_reached.at[drop].max(depth, mode="drop")
             nxt, keep = _next_rays((refl, refr), rays.row, valid, depth, mode, k, settings.min_weight, branch_u)
             order, kept = _compaction(keep)
-            # The next batch is read after this step's write (from the other
-            # half): reading before it would make XLA copy the buffer.
-            pending = (contribution, drop, nxt[0], rays.row, rays.stream, order, n_next, kept)
+            # Written in the step that computes them: carried to the next step
+            # instead, XLA copied them into the loop's state (about 6 % of the
+            # frame; with (B, 3) arrays the reverse held, see performance.md).
+            buf, accum = write(buf, accum, contribution, drop, nxt[0], rays.row, rays.stream, order, n_next, kept)
             start = start + take
+            # The next batch is read after this step's write (from the other
+            # half), and carried to the next step: read at the top of the step,
+            # before the write, XLA copies the buffer (275 against 131 ms).
             rays, take = fetch(buf, read, start, n)
-            return start, n_next + kept, buf, accum, segments, depth_reached, rays, take, pending
+            return start, n_next + kept, buf, accum, segments, depth_reached, rays, take
 
-        rays, take = fetch(buf, read, 0, n)
-        z = jnp.zeros(B)
-        none = Child((z, z, z), (z, z, z), z, jnp.zeros(B, bool))
-        nothing = ((z, z, z), jnp.full((B,), R, jnp.int32), (none, none) if c == 2 else none,
-                   jnp.full((B,), -1, jnp.int32), jnp.zeros((B,), jnp.uint32), jnp.zeros(c * B, jnp.int32), jnp.int32(0),
-                   jnp.int32(0))
-        c0 = (jnp.int32(0), jnp.int32(0), buf, accum, segments, depth_reached, rays, take, nothing)
-        carry = jax.lax.while_loop(lambda c: c[0] < n, one_batch, c0)
-        _, n_next, buf, accum, segments, depth_reached, _, _, pending = carry
-        buf, accum = write(buf, accum, pending)
+        c0 = (jnp.int32(0), jnp.int32(0), buf, accum, segments, depth_reached, *fetch(buf, read, 0, n))
+        _, n_next, buf, accum, segments, depth_reached, _, _ = jax.lax.while_loop(lambda c: c[0] < n, one_batch, c0)
         return depth + 1, n_next, buf, accum, segments, depth_reached
 
     def one_group(carry):
@@ -755,7 +747,7 @@ def radiance(
                 refl, refr = _as_components(refl), _as_components(refr)
             accum, segments, depth_reached = _wavefront(
                 scene, (refl, refr), stream, settings, intersector, seed, K, mode, branch_u, accum, segments,
-                depth_reached
+                depth_reached, return_stats
             )
 
     colour = jnp.stack(accum, 1).reshape(N, S, 3).mean(1)
