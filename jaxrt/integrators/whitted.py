@@ -690,7 +690,10 @@ def radiance(
     stochastic = settings.branching == "stochastic" and splits
     S = settings.spp if stochastic else 1
     K = 1 if (stochastic or not splits) else settings.slots
-    components = _components(scene, settings, intersector) and (settings.max_bounces == 0 or settings.compact)
+    # Depth 0 on components when the wavefront follows (max_bounces=0 alone is
+    # faster on (N, 3) arrays: the final stack of three arrays would pull the
+    # whole shading into XLA:CPU's unvectorised concatenation, 23.5 against 13.2 ms).
+    components = _components(scene, settings, intersector) and settings.max_bounces > 0 and settings.compact
     camera_o = o
 
     o = jnp.broadcast_to(o, d.shape)
