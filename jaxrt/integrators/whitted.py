@@ -29,6 +29,10 @@ have ended, and only live paths are traced after the first bounce: they are
 gathered into batches of static size (``settings.compact`` paths), as many
 batches as needed, each looping until its own rays end, so dead rays cost
 almost nothing and no live ray is ever dropped.
+
+With the fast kernel and a point light a bounce is shaded on component
+arrays (:func:`_shade_components`, three ``(B,)`` arrays per vector, the
+formulas of :func:`_shade_split`); docs/performance.md has why and how much.
 """
 
 from __future__ import annotations
