@@ -5,6 +5,7 @@ already uses both cores, so this is for correctness, not speed). The cache
 keeps CI's compile time down across test processes and reruns.
 """
 
+import gc
 import os
 import pathlib
 
@@ -14,6 +15,7 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import jaxrt  # noqa: E402,F401  (sets jaxrt's XLA flags before JAX starts)
 import jax  # noqa: E402
+import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
 from jaxrt._cache import enable_compilation_cache  # noqa: E402
@@ -28,3 +30,19 @@ settings.load_profile("jaxrt")
 assert jax.device_count() == 2 or "xla_force_host_platform_device_count" not in os.environ["XLA_FLAGS"], (
     "tests expect two CPU devices; something imported jax before conftest set XLA_FLAGS"
 )
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop a module's compiled programs once it has run.
+
+    Every executable JAX keeps holds memory mappings (its code, its constants,
+    buffers above malloc's mmap threshold). Kept for the whole suite they
+    reached Linux's limit of 65 530 mappings per process near its end, and
+    LLVM then failed with "Cannot allocate memory" inside a compile (seen: 20 000
+    mappings after test_antialias alone, 1 200 after clearing). Later modules
+    that need a program again load it from the persistent cache.
+    """
+    yield
+    jax.clear_caches()
+    gc.collect()

@@ -111,19 +111,7 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
     if settings.shading == "flat":
         colour = rho
     else:
-        point = tuple(o[k] + t * d[k] for k in range(3))
-        normal = (column(0), column(1), column(2))
-        if scene.has_spheres:
-            inv_r = column(4)
-            sphere_n = tuple((point[k] - normal[k]) * inv_r for k in range(3))
-            if scene.triangles.count:
-                is_tri = prim < scene.triangles.count
-                normal = tuple(jnp.where(is_tri, normal[k], sphere_n[k]) for k in range(3))
-            else:
-                normal = sphere_n
-            n2 = _dot3(normal, normal)
-            scale = jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
-            normal = tuple(c * scale for c in normal)
+        point, normal = surface_components(scene, o, d, t, prim, column)
         flip = _dot3(normal, d) > 0
         normal = tuple(jnp.where(flip, -c, c) for c in normal)
 
@@ -138,6 +126,27 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
         emits = jnp.take(scene.materials.is_kind("emitter")[material], prim, mode="clip") & found
         colour = jnp.where(emits[:, None], scene.light.power, colour)
     return jnp.where(found[:, None], colour, scene.void)
+
+
+def surface_components(scene, o, d, t: Array, prim: Array, column) -> tuple[tuple, tuple]:
+    """Hit points and unit normals as stored (outward for spheres) on component arrays:
+    :func:`jaxrt.shading.surface`'s formulas. ``o``: three ``(N,)`` arrays or a
+    ``(3,)`` origin; ``d`` three ``(N,)`` arrays; ``column(k)`` gathers column
+    ``k`` of :func:`jaxrt.shading.primitive_table` by primitive."""
+    point = tuple(o[k] + t * d[k] for k in range(3))
+    normal = (column(0), column(1), column(2))
+    if scene.has_spheres:  # eq. 6, (p - c) / r, normalised
+        inv_r = column(4)
+        sphere_n = tuple((point[k] - normal[k]) * inv_r for k in range(3))
+        if scene.triangles.count:
+            is_tri = prim < scene.triangles.count
+            normal = tuple(jnp.where(is_tri, normal[k], sphere_n[k]) for k in range(3))
+        else:
+            normal = sphere_n
+        n2 = _dot3(normal, normal)
+        scale = jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
+        normal = tuple(c * scale for c in normal)
+    return point, normal
 
 
 def _irradiance_factor(scene, point, normal, t, found, column, settings, intersector, viewer) -> Array:

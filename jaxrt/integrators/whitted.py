@@ -220,23 +220,9 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
     def column(k):
         return jnp.take(table[:, k], prim, mode="clip")
 
-    o = tuple(o) if isinstance(o, (tuple, list)) else (o[0], o[1], o[2])
-    point = tuple(o[k] + t * d[k] for k in range(3))
-    normal = (column(0), column(1), column(2))
-    if scene.has_spheres:  # eq. 6, (p - c) / r, normalised as shading.surface does
-        inv_r = column(4)
-        sphere_n = tuple((point[k] - normal[k]) * inv_r for k in range(3))
-        if scene.triangles.count:
-            is_tri = prim < scene.triangles.count
-            normal = tuple(jnp.where(is_tri, normal[k], sphere_n[k]) for k in range(3))
-        else:
-            normal = sphere_n
-        n2 = _dot3(normal, normal)
-        scale = jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
-        normal = tuple(c * scale for c in normal)
-    geometric = normal
-    flip = _dot3(normal, d) > 0
-    facing = tuple(jnp.where(flip, -c, c) for c in normal)
+    point, geometric = report.surface_components(scene, o, d, t, prim, column)
+    flip = _dot3(geometric, d) > 0
+    facing = tuple(jnp.where(flip, -c, c) for c in geometric)
     extent = jnp.where(found, column(5), 0.0)
     material = jnp.where(found, column(3).astype(jnp.int32), 0)
 
@@ -294,11 +280,11 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
 
     with jax.named_scope("refraction"):
         ior = column(_IOR)
-        c = _dot3(d, geometric)  # optics.orient
-        entering = c < 0
-        ori_n = tuple(jnp.where(entering, g, -g) for g in geometric)
+        d_n = _dot3(d, geometric)  # optics.orient
+        entering = d_n < 0
+        ori_n = tuple(jnp.where(entering, n_k, -n_k) for n_k in geometric)
         eta = jnp.where(entering, 1.0 / ior, ior / 1.0)
-        cos_o = jnp.abs(c)
+        cos_o = jnp.abs(d_n)
         cos_i = jnp.clip(-_dot3(d, ori_n), 0.0, 1.0)  # optics.refract
         k2 = optics.cos2_transmitted(cos_i, eta)
         tir = k2 < 0
