@@ -48,19 +48,28 @@ def compile_time(fn, *args) -> tuple[float, object]:
     return time.perf_counter() - start, compiled
 
 
-def time_in_turns(calls: dict, repeats: int = 5, rounds: int = 3) -> dict[str, list[float]]:
+def time_in_turns(calls: dict, repeats: int = 5, rounds: int = 3, cpu: dict | None = None) -> dict[str, list[float]]:
     """Seconds per call for each ``name -> zero-argument callable`` (blocking),
-    after one warm-up each, ``repeats`` back to back, variants taking turns."""
+    after one warm-up each, ``repeats`` back to back, variants taking turns
+    (each batch after one untimed call, so the thread pool is awake).
+
+    ``cpu``, if given, receives per name the process's CPU seconds per call of
+    each round (both threads; what a shared machine disturbs least)."""
     samples = {name: [] for name in calls}
+    if cpu is not None:
+        cpu.update({name: [] for name in calls})
     for fn in calls.values():
         fn()
     for _ in range(rounds):
         for name, fn in calls.items():
             fn()
+            c0 = time.process_time()
             for _ in range(repeats):
                 start = time.perf_counter()
                 fn()
                 samples[name].append(time.perf_counter() - start)
+            if cpu is not None:
+                cpu[name].append((time.process_time() - c0) / repeats)
     return samples
 
 

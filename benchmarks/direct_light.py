@@ -31,7 +31,6 @@ import argparse
 import contextlib
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -42,7 +41,7 @@ os.environ.setdefault("JAXRT_CACHE_DIR", "off")
 import jaxrt  # noqa: E402  (sets XLA flags before JAX starts)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-from _harness import compile_time, header, source_state  # noqa: E402
+from _harness import compile_time, header, source_state, time_in_turns  # noqa: E402
 from peers import errors, reference_image  # noqa: E402
 
 from jaxrt import accel, antialias, sampling  # noqa: E402
@@ -124,17 +123,10 @@ def main() -> None:
                 frame = jax.jit(lambda s, c, settings=settings: jaxrt.render_image(s, c, settings))
                 seconds, compiled = compile_time(frame, scene, preset.camera)
             runs[name] = (compiled, seconds, np.asarray(compiled(scene, preset.camera)))
-        wall = {name: [] for name in runs}
-        cpu = {name: [] for name in runs}
-        for _ in range(args.rounds):
-            for name, (compiled, _, _) in runs.items():
-                compiled(scene, preset.camera).block_until_ready()  # untimed: threads awake
-                c0 = time.process_time()
-                for _ in range(args.repeats):
-                    t0 = time.perf_counter()
-                    compiled(scene, preset.camera).block_until_ready()
-                    wall[name].append(time.perf_counter() - t0)
-                cpu[name].append((time.process_time() - c0) / args.repeats)
+        calls = {name: (lambda f=compiled: f(scene, preset.camera).block_until_ready())
+                 for name, (compiled, _, _) in runs.items()}
+        cpu = {}
+        wall = time_in_turns(calls, repeats=args.repeats, rounds=args.rounds, cpu=cpu)
         for name, (_, seconds, image) in runs.items():
             centre = f"{errors(image, centre_ref)[0]:.2e}" if spp == 1 else "-"
             print(f"| {spp} | {name} | {np.median(wall[name]) * 1e3:.1f} | {np.median(cpu[name]) * 1e3:.1f} | "

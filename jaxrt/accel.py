@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from . import geometry
+from ._compact import compact
 from ._types import Array
 
 # --------------------------------------------------------------------------
@@ -377,9 +378,7 @@ def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, sha
             return j, jnp.minimum(j, count - 1)
     else:
         group = min(group, count)
-        # The kept rows' indices first, in order (a prefix sum, not a sort).
-        slot = jnp.where(keep, jnp.cumsum(keep.astype(jnp.int32)) - 1, count)
-        order = jnp.zeros(count, jnp.int32).at[slot].set(jnp.arange(count, dtype=jnp.int32), mode="drop")
+        order = compact(keep, count)  # the kept rows' indices first, in order
         kept = jnp.sum(keep.astype(jnp.int32))
         n_groups = (kept + group - 1) // group
 
@@ -426,7 +425,9 @@ def _loop(test: Callable, table: Array, first_id: int, group: int, r: _Rays, sha
 #   at an angle, is pushed by up to that offset along its own normal, so
 #   along the contact line its segment might have crossed the plane inside
 #   the triangle; at that distance the answer is one of rounding either way.
-#   Bounce rays arrive from any side, so the bounce loop does not cull.
+#   The bounce loop does not cull: for a room lit and seen from inside its
+#   shadow rays could be, but on fig. 29 that was no faster
+#   (docs/performance.md).
 
 #: Relative tolerance of the plane test (of the largest coordinate): far above
 #: float32 rounding of a signed distance, far below ``shading.SPAWN_EPS``.

@@ -156,8 +156,8 @@ def test_camera_culling_keeps_every_triangle_a_ray_of_the_rows_hits(seed, y0, sp
 @hsettings(max_examples=40, deadline=None)
 def test_shadow_culling_keeps_every_triangle_that_blocks_a_segment(seed):
     rng = np.random.default_rng(seed)
-    # A closed box (12 triangles, never blockers for a light inside) and loose
-    # triangles inside it (which may be).
+    # The Cornell box's five walls (10 triangles, never blockers for a light
+    # inside) and loose triangles inside it (which may be).
     box = np.asarray(jaxrt.get_preset("cornell", 8, 8).scene.triangles.vertices)[:10]
     inner = rng.uniform(-0.9, 0.9, (8, 3, 3)).astype(np.float32)
     tris = np.concatenate([box, inner])

@@ -100,14 +100,13 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
     # a column reads the whole row: the 16-sample frame cost 154 against 132
     # ms of CPU with one (N,) gather per column (interleaved A/B runs, see
     # docs/performance.md).
-    material = jnp.concatenate([scene.triangles.material, scene.spheres.material]) if scene.has_spheres \
-        else scene.triangles.material
-    table = jnp.concatenate([primitive_table(scene), scene.materials.albedo[material]], axis=1)
+    table = hit_table(scene)
 
     def column(k):
         return jnp.take(table[:, k], prim, mode="clip")
 
-    rho = jnp.where(found[:, None], jnp.take(table[:, 6:9], prim, axis=0, mode="clip"), scene.materials.albedo[0])
+    rho = jnp.where(found[:, None], jnp.take(table[:, ALBEDO:ALBEDO + 3], prim, axis=0, mode="clip"),
+                    scene.materials.albedo[0])
     if settings.shading == "flat":
         colour = rho
     else:
@@ -123,9 +122,29 @@ def radiance_components(scene, camera, px: Array, py: Array, settings, intersect
         else:
             colour = rho * (D + scene.ambient)
     if scene.materials.has("emitter"):
-        emits = jnp.take(scene.materials.is_kind("emitter")[material], prim, mode="clip") & found
+        emits = jnp.take(scene.materials.is_kind("emitter")[_primitive_materials(scene)], prim, mode="clip") & found
         colour = jnp.where(emits[:, None], scene.light.power, colour)
     return jnp.where(found[:, None], colour, scene.void)
+
+
+#: Columns of :func:`hit_table` after ``primitive_table``'s six.
+ALBEDO, REFLECTANCE, IOR, ABSORPTION = 6, 9, 10, 11
+
+
+def _primitive_materials(scene) -> Array:
+    """``(P,)`` material row of each primitive (triangles, then spheres)."""
+    if scene.has_spheres:
+        return jnp.concatenate([scene.triangles.material, scene.spheres.material])
+    return scene.triangles.material
+
+
+def hit_table(scene) -> Array:
+    """``(P, 12)`` per primitive: :func:`jaxrt.shading.primitive_table`'s six columns, then its
+    material's albedo (3), semi-specular reflectance, index of refraction and absorption.
+    Component paths gather the columns they need one at a time."""
+    mats = scene.materials
+    props = jnp.concatenate([mats.albedo, mats.reflectance[:, None], mats.ior[:, None], mats.absorption[:, None]], 1)
+    return jnp.concatenate([primitive_table(scene), props[_primitive_materials(scene)]], axis=1)
 
 
 def surface_components(scene, o, d, t: Array, prim: Array, column) -> tuple[tuple, tuple]:

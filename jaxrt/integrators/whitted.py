@@ -47,9 +47,9 @@ from .. import optics, sampling
 from .._compact import compact
 from .._types import Array
 from ..lights import RandomContext
-from ..shading import SPAWN_EPS, primitive_table, spawn, surface
+from ..shading import SPAWN_EPS, spawn, surface
 from . import report
-from .report import local_colour
+from .report import ABSORPTION, ALBEDO, IOR, REFLECTANCE, _dot3, local_colour
 
 #: Kinds that make a ray continue; a scene with none of them compiles no loop.
 SPECULAR_KINDS = ("mirror", "glass", "glass_fresnel", "semi_specular")
@@ -182,24 +182,6 @@ def _components(scene, settings, intersector) -> bool:
     return report.components_supported(scene, settings) and getattr(intersector, "name", None) == "fast"
 
 
-def _dot3(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-#: Columns of :func:`_bounce_table` after ``primitive_table``'s six.
-_ALBEDO, _REFLECTANCE, _IOR, _ABSORPTION = 6, 9, 10, 11
-
-
-def _bounce_table(scene) -> Array:
-    """``(P, 12)`` per primitive: :func:`jaxrt.shading.primitive_table`'s six columns, then its
-    material's albedo (3), semi-specular reflectance, index of refraction and absorption."""
-    mats = scene.materials
-    material = jnp.concatenate([scene.triangles.material, scene.spheres.material]) if scene.has_spheres \
-        else scene.triangles.material
-    props = jnp.concatenate([mats.albedo, mats.reflectance[:, None], mats.ior[:, None], mats.absorption[:, None]], 1)
-    return jnp.concatenate([primitive_table(scene), props[material]], axis=1)
-
-
 def _shade_components(scene, o, d, weight, inside, alive, settings, intersector):
     """:func:`_shade_split` for rays ``o + t d`` given as components: ``d`` three ``(B,)``
     arrays, ``o`` three ``(B,)`` arrays or one ``(3,)`` origin shared by all.
@@ -215,7 +197,7 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
     found = jnp.isfinite(hit.t)
     t = jnp.where(found, hit.t, 0.0)
     prim = jnp.maximum(hit.prim, 0)
-    table = _bounce_table(scene)
+    table = report.hit_table(scene)
 
     def column(k):
         return jnp.take(table[:, k], prim, mode="clip")
@@ -242,9 +224,9 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
     # What this hit gives its pixel now.
     local_weight = jnp.where(kind("diffuse"), 1.0, 0.0)
     if mats.has("semi_specular"):
-        local_weight = jnp.where(kind("semi_specular"), column(_REFLECTANCE), local_weight)
+        local_weight = jnp.where(kind("semi_specular"), column(REFLECTANCE), local_weight)
     if mats.has("diffuse", "semi_specular"):
-        rho = [column(_ALBEDO + k) for k in range(3)]
+        rho = [column(ALBEDO + k) for k in range(3)]
         if settings.shading == "flat":
             colour = rho
         else:
@@ -269,7 +251,7 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
     # Reflected child (eq. 7 about the facing normal).
     refl_w = jnp.where(kind("mirror"), 1.0, 0.0)
     if mats.has("semi_specular"):
-        refl_w = jnp.where(kind("semi_specular"), 1.0 - column(_REFLECTANCE), refl_w)
+        refl_w = jnp.where(kind("semi_specular"), 1.0 - column(REFLECTANCE), refl_w)
     nd = _dot3(facing, d)
     refl_dir = tuple(d[k] - 2.0 * nd * facing[k] for k in range(3))
     up = offset(+1)
@@ -279,7 +261,7 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
         return contribution, Child(refl_org, refl_dir, w * refl_w, inside), Child(refl_org, refl_dir, zero, inside)
 
     with jax.named_scope("refraction"):
-        ior = column(_IOR)
+        ior = column(IOR)
         d_n = _dot3(d, geometric)  # optics.orient
         entering = d_n < 0
         ori_n = tuple(jnp.where(entering, n_k, -n_k) for n_k in geometric)
@@ -293,7 +275,7 @@ def _shade_components(scene, o, d, weight, inside, alive, settings, intersector)
         refr_dir = tuple(jnp.where(tir, d[k] - 2.0 * dn * ori_n[k], eta * d[k] + a * ori_n[k]) for k in range(3))
         down = offset(-1)
         refr_org = tuple(point[k] + down * ori_n[k] for k in range(3))
-        loss = jnp.where(entering, column(_ABSORPTION), 0.0)
+        loss = jnp.where(entering, column(ABSORPTION), 0.0)
         is_glass = kind("glass")
         refr_w = jnp.where(is_glass & ~tir, 1.0 - loss, 0.0)
         refl_w = jnp.where(is_glass & tir, 1.0, refl_w)
