@@ -12,18 +12,24 @@ from ._xla import apply_xla_flags
 
 apply_xla_flags()  # before anything starts JAX's backend
 
-from . import antialias, camera, geometry, scene, shading, vec  # noqa: E402
-from .camera import Camera, look_at, make_camera, move, move_light, primary_rays, rotate_yaw
+from . import accel, antialias, camera, geometry, integrators, materials, scene, shading, vec  # noqa: E402
+from .camera import Camera, camera_rays, look_at, make_camera, move, move_light, primary_rays, rotate_yaw
 from .antialias import AntiAliasing
-from .render import RenderInterrupted, Settings, render, render_image, render_pixels, render_tiles
+from .accel import make_intersector
+from .integrators import Stats
+from .parallel import RenderInterrupted, render_tiles
+from .render import compiled_count, render, render_image, render_pixels, render_points
+from .settings import Settings, SettingsError
+from .vec import V3
 from .scene import Materials, PointLight, Scene, SceneError, Spheres, Triangles, make_material, make_scene
 from .scenes import PRESETS, Preset, cornell_scene, get_preset
 from .io import load_image, save_image
 
 __all__ = [
-    "AntiAliasing", "Camera", "Materials", "PointLight", "PRESETS", "Preset", "Scene", "SceneError", "Settings",
-    "Spheres", "Triangles", "camera", "cornell_scene", "geometry", "get_preset", "load_image",
-    "look_at", "make_camera", "make_material", "make_scene", "move", "move_light", "primary_rays",
-    "RenderInterrupted", "antialias", "render", "render_image", "render_pixels", "render_tiles", "rotate_yaw", "save_image", "scene",
-    "shading", "vec",
+    "AntiAliasing", "Camera", "Materials", "PointLight", "PRESETS", "Preset", "RenderInterrupted", "Scene",
+    "SceneError", "Settings", "SettingsError", "Spheres", "Stats", "Triangles", "V3", "accel", "antialias",
+    "camera", "camera_rays", "compiled_count", "cornell_scene", "geometry", "get_preset", "integrators", "load_image", "look_at",
+    "make_camera", "make_intersector", "make_material", "make_scene", "materials", "move", "move_light",
+    "primary_rays", "render", "render_image", "render_pixels", "render_points", "render_tiles", "rotate_yaw",
+    "save_image", "scene", "shading", "vec",
 ]

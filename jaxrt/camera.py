@@ -16,18 +16,19 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._types import Array
-from .scene import SceneError, _pytree
-from .vec import normalize
+from .scene import SceneError, pytree_dataclass
+from .vec import V3, dot
 
 #: Largest image side accepted; 2**15 keeps pixel ids inside int32 with room.
 MAX_IMAGE_SIDE = 32768
 
 
-@_pytree(static=("width", "height"))
+@pytree_dataclass(static=("width", "height"))
 class Camera:
     """A pinhole camera.
 
@@ -115,27 +116,61 @@ def move(camera: Camera, right=0.0, down=0.0, forward=0.0) -> Camera:
     return dataclasses.replace(camera, position=camera.position + step)
 
 
+def _unit(a: Array) -> Array:
+    return a / jnp.linalg.norm(a)
+
+
 def look_at(camera: Camera, target, up=(0.0, -1.0, 0.0)) -> Camera:
     """Point the camera at ``target``; ``up`` is -y by the lab's y-down convention."""
-    fwd = normalize(jnp.asarray(target, jnp.float32) - camera.position)
+    fwd = _unit(jnp.asarray(target, jnp.float32) - camera.position)
     # (right, down, forward) is right-handed (right x down = forward, as for
     # the identity), so right = down x forward with down = -up.
-    right = normalize(jnp.cross(-jnp.asarray(up, jnp.float32), fwd))
+    right = _unit(jnp.cross(-jnp.asarray(up, jnp.float32), fwd))
     down = jnp.cross(fwd, right)
     return dataclasses.replace(camera, rotation=jnp.stack([right, down, fwd], axis=1))
 
 
-def primary_rays(camera: Camera, px: Array, py: Array) -> tuple[Array, Array]:
-    """World-space rays through image positions ``(px, py)`` (continuous pixels).
+def pixel_centres(pixel: Array, width: int) -> tuple[Array, Array]:
+    """Flat row-major pixel ids ``(N,)`` -> pixel-centre coordinates ``px, py (N,)``.
+
+    ``pixel % width`` and ``pixel // width`` compile to scalar integer
+    divisions on XLA:CPU (about 4x slower here than the rest of ray generation
+    together). A float multiply by ``1 / width`` gets the row to within one
+    (float32 error is far below one row for images up to 32768 wide), and one
+    exact integer correction step makes it exact.
+    """
+    row = jnp.floor((pixel.astype(jnp.float32) + 0.5) * (1.0 / width)).astype(jnp.int32)
+    col = pixel - row * width
+    row = jnp.where(col < 0, row - 1, jnp.where(col >= width, row + 1, row))
+    col = pixel - row * width
+    return col.astype(jnp.float32) + 0.5, row.astype(jnp.float32) + 0.5
+
+
+
+def camera_rays(camera: Camera, px, py) -> tuple[V3, V3]:
+    """World-space rays through image positions ``(px, py)`` (continuous pixels), as components.
 
     ``px = x + 0.5`` is the centre of column ``x``; anti-aliasing passes other
-    offsets. Returns ``origin (3,)`` (shared) and unit ``direction (..., 3)``.
+    offsets. The local direction ``(px - W/2, py - H/2, f)`` is rotated by
+    ``R`` (nine scalar multiply-adds) and normalised with one ``rsqrt``: one
+    elementwise pass over the pixels. Returns the origin (three scalars,
+    shared by every camera ray) and the unit directions (three arrays of
+    ``px``'s shape).
     """
-    local = jnp.stack(
-        [px - camera.width / 2, py - camera.height / 2, jnp.broadcast_to(camera.focal, px.shape)],
-        axis=-1,
-    )
-    return camera.position, normalize(local @ camera.rotation.T)
+    R, f = camera.rotation, camera.focal
+    lx = px - camera.width / 2
+    ly = py - camera.height / 2
+    # world = R @ (lx, ly, f)
+    d = V3(R[0, 0] * lx + R[0, 1] * ly + R[0, 2] * f,
+           R[1, 0] * lx + R[1, 1] * ly + R[1, 2] * f,
+           R[2, 0] * lx + R[2, 1] * ly + R[2, 2] * f)
+    return V3.of(camera.position), d * jax.lax.rsqrt(dot(d, d))
+
+
+def primary_rays(camera: Camera, px: Array, py: Array) -> tuple[Array, Array]:
+    """:func:`camera_rays` as arrays: ``origin (3,)`` (shared) and unit ``direction (..., 3)``."""
+    _, d = camera_rays(camera, jnp.asarray(px, jnp.float32), jnp.asarray(py, jnp.float32))
+    return camera.position, d.stack()
 
 
 def move_light(scene, camera: Camera, right=0.0, down=0.0, forward=0.0):

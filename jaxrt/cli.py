@@ -76,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxrt", description="A functional raytracer in JAX.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     sub.add_parser("scenes", help="list the preset scenes")
+    sub.add_parser("integrators", help="list the integrators (--integrator NAME)")
     r = sub.add_parser("render", help="render a preset scene to an image file")
     r.add_argument("--scene", default="cornell", help="preset name (see 'jaxrt scenes'); default cornell")
     r.add_argument("--width", type=_positive_int("--width"), default=None,
@@ -83,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=_positive_int("--height"), default=None,
                    help="pixels (default: the scene's own, 500 for most)")
     r.add_argument("--out", required=True, help="output file: .png (sRGB 8-bit), .exr or .npy (linear float32)")
+    r.add_argument("--integrator", default=None, metavar="NAME",
+                   help="how rays become colour: auto (default: whitted when a material reflects or "
+                        "refracts, else direct), or a name from 'jaxrt integrators'")
     r.add_argument("--method", choices=("inverse", "moller-trumbore"), default=None,
                    help="triangle test: report §1 matrix inverse or §6 Möller-Trumbore (default)")
     r.add_argument("--kernel", choices=("plain", "fast"), default=None, help="intersection kernel")
@@ -136,19 +140,19 @@ def _render(args) -> int:
 
     if not args.no_cache:
         enable_compilation_cache()
-    from .render import render_tiles
+    from .parallel import render_tiles
     from .scenes import get_preset
 
     preset = get_preset(args.scene, args.width, args.height)
     if args.lights:
         preset = _with_lights(preset, args.lights)
     settings = preset.settings
-    names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model", "aa")
+    names = ("integrator", "method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model", "aa")
     changes = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     settings = settings.replace(**changes)
     import jax
 
-    from .render import RenderInterrupted
+    from .parallel import RenderInterrupted
 
     if args.frames:
         return _render_frames(args, preset, settings)
@@ -261,6 +265,14 @@ def main(argv=None) -> int:
             width = max(map(len, PRESETS))
             for name, desc in PRESETS.items():
                 print(f"{name:<{width}}  {desc}")
+            return 0
+        if args.command == "integrators":
+            from .integrators import REGISTRY
+
+            width = max(map(len, REGISTRY))
+            print(f"{'auto':<{width}}  the report's choice: whitted when a material reflects or refracts, else direct")
+            for name, integrator in REGISTRY.items():
+                print(f"{name:<{width}}  {integrator.description}")
             return 0
         if args.command == "render":
             return _render(args)

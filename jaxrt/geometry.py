@@ -3,7 +3,7 @@
 These are the plain, readable versions: each function takes one ray and one
 primitive and returns the distance ``t`` along the ray (``+inf`` on a miss),
 so ``vmap`` lifts them to many primitives and many rays. The renderer's fast
-kernels in :mod:`jaxrt.accel` compute the same quantities with a different
+kernels in :mod:`jaxrt.accel` and :mod:`jaxrt.shapes` compute the same quantities with a different
 memory layout and are tested against these.
 
 Rays are ``o + t d``. Directions need not be unit length; ``t`` is in units of
@@ -18,7 +18,14 @@ import jax
 import jax.numpy as jnp
 
 from ._types import Array, Scalar, Vec3
-from .vec import cross, dot
+
+
+def dot(a: Vec3, b: Vec3) -> Scalar:
+    """``a . b`` over the last axis (this module's own: the oracle shares no code with the renderer)."""
+    return jnp.sum(a * b, axis=-1)
+
+
+cross = jnp.cross
 
 INF = float("inf")  # a Python float: importing jaxrt must not start the JAX backend
 

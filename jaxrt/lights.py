@@ -16,21 +16,21 @@ stays bounded for any ``L`` (see :func:`grid_direct_light`).
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from . import sampling
 from ._types import Array
-from .scene import PointLight, SceneError, _pytree
-from .shading import spawn
+from .sampling import RandomContext
+from .scene import PointLight, SceneError, pytree_dataclass
+from .shading import irradiance_factor, point_light_factor, spawn
+from .vec import V3
 
 #: Shadow rays traced at once: points per pass times ``L`` (bounds memory, not results).
 SHADOW_RAYS_PER_GROUP = 1 << 18
 
 
-@_pytree(static=("nx", "ny", "jittered"))
+@pytree_dataclass(static=("nx", "ny", "jittered"))
 class AreaLight:
     """A rectangular light, sampled by an ``nx x ny`` grid of point lights.
 
@@ -58,15 +58,6 @@ class AreaLight:
         return self.corner + 0.5 * (self.edge_u + self.edge_v)
 
 
-class RandomContext(NamedTuple):
-    """Which random numbers a shaded point uses: they depend on these only."""
-
-    seed: Array
-    pixel: Array  # (N,)
-    sample: Array  # (N,) or scalar
-    depth: Array  # scalar
-
-
 def with_grid(light: AreaLight, nx: int, ny: int, jittered: bool) -> AreaLight:
     """The same rectangle and power with another grid (``--lights jittered:16x16``)."""
     for name, v in (("nx", nx), ("ny", ny)):
@@ -87,22 +78,47 @@ def parse_grid(text: str) -> tuple[int, int, bool]:
     return nx, ny, kind == "jittered"
 
 
-def cell_offsets(light: AreaLight, rng: RandomContext | None, n: int) -> tuple[Array, Array]:
-    """``(u, v)`` in ``[0, 1)`` of every light: ``(L,)`` at cell centres, or
-    ``(N, L)`` jittered inside the cells with one draw per point and light."""
+def jitter_prefix(rng: RandomContext, n: int) -> Array:
+    """``(n,)`` uint32: the part of each point's light-jitter hash that does not depend on the light.
+
+    ``sampling.uniform(seed, pixel, sample, depth, stream)`` hashes its
+    arguments in turn; the first four are the point's, so that part is hashed
+    once per point and only the stream (the light) once per ray.
+    """
+    return sampling.hash_ints(rng.seed, jnp.broadcast_to(rng.pixel, (n,)), jnp.broadcast_to(rng.sample, (n,)),
+                              rng.depth)
+
+
+def offsets(light: AreaLight, prefix: Array | None = None) -> tuple[Array, Array]:
+    """``(u, v)`` in ``[0, 1)`` of every light on the rectangle: ``(L,)`` at the cell centres
+    (uniform grids, ``prefix`` unused), or ``(P, L)`` jittered inside the cells, one draw
+    per point and light, from the points' :func:`jitter_prefix` ``(P,)``.
+
+    The draw is ``sampling.uniform(seed, pixel, sample, depth, stream)`` with
+    one stream per axis and light (the light index folded into the stream
+    number, so each (point, light) pair gets independent draws)."""
     i = jnp.arange(light.count)
     cx, cy = (i % light.nx).astype(jnp.float32), (i // light.nx).astype(jnp.float32)
     if not light.jittered:
         return (cx + 0.5) / light.nx, (cy + 0.5) / light.ny
-    if rng is None:
+    if prefix is None:
         raise ValueError("a jittered light grid needs a RandomContext")
-    px = jnp.broadcast_to(rng.pixel, (n,))[:, None]
-    sample = jnp.broadcast_to(rng.sample, (n,))[:, None]
-    # One stream per axis; the light index is folded into the stream number so
-    # each (point, light) pair gets independent draws.
-    jx = sampling.uniform(rng.seed, px, sample, rng.depth, sampling.STREAM_LIGHT_X + 16 * i[None])
-    jy = sampling.uniform(rng.seed, px, sample, rng.depth, sampling.STREAM_LIGHT_Y + 16 * i[None])
-    return (cx + jx) / light.nx, (cy + jy) / light.ny
+    i = i[None]
+
+    def draw(stream):  # == sampling.uniform(seed, pixel, sample, depth, stream), from the prefix
+        bits = sampling.lowbias32(prefix[:, None] ^ stream.astype(jnp.uint32)) >> 8
+        # < 2**24, so as int32 the same value (XLA:CPU converts int32 to
+        # float natively, uint32 in several steps).
+        bits = jax.lax.bitcast_convert_type(bits, jnp.int32)
+        return bits.astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+
+    return ((cx + draw(sampling.STREAM_LIGHT_X + 16 * i)) / light.nx,
+            (cy + draw(sampling.STREAM_LIGHT_Y + 16 * i)) / light.ny)
+
+
+def cell_offsets(light: AreaLight, rng: RandomContext | None, n: int) -> tuple[Array, Array]:
+    """:func:`offsets` for ``n`` points keyed by ``rng``: ``(L,)`` uniform, ``(n, L)`` jittered."""
+    return offsets(light, jitter_prefix(rng, n) if light.jittered and rng is not None else None)
 
 
 def light_positions(light: AreaLight, rng: RandomContext | None, n: int) -> Array:
@@ -111,33 +127,34 @@ def light_positions(light: AreaLight, rng: RandomContext | None, n: int) -> Arra
     return light.corner + u[..., None] * light.edge_u + v[..., None] * light.edge_v
 
 
-def grid_direct_light(scene, srf, intersector, rng: RandomContext | None, direct_light) -> Array:
-    """Sum over the grid of eq. 4 with shadows (``direct_light``'s term) for ``(N, 3)`` points.
+def grid_direct_light(scene, srf, intersector, rng: RandomContext | None) -> V3:
+    """Sum over the grid of eq. 4 with shadows for the points of ``srf`` (a
+    :class:`jaxrt.shading.Surface`): ``D`` per component, ``(N,)`` each.
 
-    ``direct_light(scene, srf, intersector)`` is the point-light function of
-    :mod:`jaxrt.shading`. A 1x1 uniform grid calls it once with the light at
-    the centre, so it is exactly the point light there. Larger grids add, per
-    point and light, the same term ``direct_light`` computes (written out here
-    per component: ``P_l max(r_hat . n, 0) / (4 pi r^2)``, ``P_l = power / L``),
-    0 when the light's shadow segment is blocked; the segment starts where
-    ``direct_light`` starts it (:func:`jaxrt.shading.spawn`) and ends on the
-    light.
+    A 1x1 uniform grid is the point light at the rectangle's centre
+    (:func:`jaxrt.shading.point_light_factor`). Larger grids add, per point
+    and light, the same term (``P_l max(r_hat . n, 0) / (4 pi r^2)``,
+    ``P_l = power / L``), 0 when the light's shadow segment is blocked; the
+    segment starts where the point light's does (:func:`jaxrt.shading.spawn`)
+    and ends on the light.
 
     The ``L`` segments of a point share their origin and end on the light's
-    rectangle, so an intersector with ``occluded_to_rect`` (the fast kernel)
-    traces them as one bundle, and only against the primitives that may block
-    that point (``rect_candidates``; points with none are batched together
-    and trace nothing); another intersector traces them as ``N * L`` separate
-    segments, the same ones. Points go ``SHADOW_RAYS_PER_GROUP // L`` at a
-    time (``lax.map``), so memory stays bounded for any ``N`` and ``L``. A
-    point's terms are summed in a fixed pairwise order, the same with and
-    without shadows and in any batch, so images do not depend on chunking or
-    batching, and a shadowed point is never brighter than unshadowed.
+    rectangle, so an intersector that declares the ``bundles`` capability
+    (:mod:`jaxrt.accel`) traces them as one bundle, and only against the
+    primitives that may block that point (points with no candidates are
+    batched together and trace nothing); another intersector traces them as
+    ``N * L`` separate segments, the same ones. Points go
+    ``SHADOW_RAYS_PER_GROUP // L`` at a time (``lax.map``), so memory stays
+    bounded for any ``N`` and ``L``. A point's terms are summed in a fixed
+    pairwise order, the same with and without shadows and in any batch, so
+    images do not depend on chunking or batching, and a shadowed point is
+    never brighter than unshadowed.
     """
     light = scene.area_light
-    n = srf.point.shape[0]
+    n = srf.t.shape[0]
     if light.count == 1 and not light.jittered:
-        return direct_light(scene.replace(light=PointLight(light.centre, light.power)), srf, intersector)
+        g = point_light_factor(scene.replace(light=PointLight(light.centre, light.power)), srf, intersector)
+        return V3(*(light.power[k] * g for k in range(3)))
     L = light.count
     P = max(1, min(n, SHADOW_RAYS_PER_GROUP // L))  # points per pass
     n_pass = -(-n // P)
@@ -153,22 +170,19 @@ def grid_direct_light(scene, srf, intersector, rng: RandomContext | None, direct
     if light.jittered:
         if rng is None:
             raise ValueError("a jittered light grid needs a RandomContext")
-        # sampling.uniform(seed, pixel, sample, depth, stream) hashes its
-        # arguments in turn; the first four are the point's, so that part is
-        # hashed once per point and only the stream (light) once per ray.
-        prefix = sampling.hash_ints(rng.seed, jnp.broadcast_to(rng.pixel, (n,)),
-                                    jnp.broadcast_to(rng.sample, (n,)), rng.depth)
+        prefix = jitter_prefix(rng, n)
     else:
         prefix = jnp.zeros((n,), jnp.uint32)
-    point, normal, prefix = padded(srf.point), padded(srf.normal), padded(prefix)
-    # The shadow segments start where direct_light starts them.
-    origin = spawn(point, normal, padded(srf.t), extent=padded(srf.extent))
+    # The shadow segments start where the point light's start.
+    origin = spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
+    point, normal, prefix, origin = (padded(a) for a in (srf.point.stack(), srf.normal.stack(), prefix,
+                                                         origin.stack()))
     rect = (light.corner, light.edge_u, light.edge_v)
-    bundled = intersector is not None and hasattr(intersector, "occluded_to_rect")
+    bundled = intersector is not None and "bundles" in intersector.capabilities
     if bundled:
         # Which primitives may shadow each point. Points with none go first,
-        # so most passes trace no shadow ray at all (see accel: a point's
-        # answer depends on the point alone, not on its pass).
+        # so most passes trace no shadow ray at all (a point's answer depends
+        # on the point alone, not on its pass).
         cand = jax.lax.map(lambda o: intersector.rect_candidates(scene, o, rect), passes(origin))
         cand = jnp.moveaxis(cand, 0, 1).reshape(cand.shape[1], n_pass * P)  # (W, N)
         perm = _partition(jnp.any(cand != 0, 0))
@@ -179,23 +193,20 @@ def grid_direct_light(scene, srf, intersector, rng: RandomContext | None, direct
 
     def one_pass(args):
         point, normal, h, o, cand = args
-        u, v = _bundle_offsets(light, h)  # (P, L) each
+        u, v = offsets(light, h)
+        u, v = (jnp.broadcast_to(a, (P, L)) for a in (u, v))
         c, eu, ev = rect
         lx, ly, lz = (c[k] + u * eu[k] + v * ev[k] for k in range(3))  # as light_positions
-        # Eq. 4 (shading.direct_light) for every (point, light) pair, per component.
-        tx, ty, tz = lx - point[:, 0:1], ly - point[:, 1:2], lz - point[:, 2:3]
-        r2 = tx * tx + ty * ty + tz * tz
-        rs = jax.lax.rsqrt(r2)
-        cos = (tx * rs) * normal[:, 0:1] + (ty * rs) * normal[:, 1:2] + (tz * rs) * normal[:, 2:3]
-        g = jnp.maximum(cos, 0.0) / (4 * jnp.pi * r2)
+        # Eq. 4 for every (point, light) pair: (P, L) arrays, a point's numbers (P, 1).
+        g = irradiance_factor(V3(lx, ly, lz) - V3.of(point[:, None]), V3.of(normal[:, None]))
         if intersector is not None:
             with jax.named_scope("shadow_rays"):
                 if bundled:
                     blocked = intersector.occluded_to_rect(scene, o, rect, u, v, cand)
                 else:  # the same segments one by one
-                    d = jnp.stack([lx - o[:, 0:1], ly - o[:, 1:2], lz - o[:, 2:3]], -1).reshape(P * L, 3)
-                    o = jnp.broadcast_to(o[:, None], (P, L, 3)).reshape(P * L, 3)
-                    blocked = intersector.occluded(scene, o, d, jnp.ones((P * L,), d.dtype)).reshape(P, L)
+                    d = V3(*(e - o[:, k : k + 1] for k, e in enumerate((lx, ly, lz)))).map(lambda a: a.reshape(-1))
+                    oo = V3.of(jnp.broadcast_to(o[:, None], (P, L, 3)).reshape(P * L, 3))
+                    blocked = intersector.occluded(scene, oo, d, jnp.ones((P * L,), jnp.float32)).reshape(P, L)
             g = jnp.where(blocked, 0.0, g)
         return _pairwise_sum(g)
 
@@ -205,7 +216,8 @@ def grid_direct_light(scene, srf, intersector, rng: RandomContext | None, direct
     out = out.reshape(n_pass * P)
     if bundled:
         out = jnp.zeros_like(out).at[perm].set(out, unique_indices=True)
-    return (light.power / L) * out[:n, None]
+    out = out[:n]
+    return V3(*((light.power[k] / L) * out for k in range(3)))
 
 
 def _partition(flag: Array) -> Array:
@@ -217,25 +229,6 @@ def _partition(flag: Array) -> Array:
     i = jnp.arange(n, dtype=jnp.int32)
     dest = jnp.where(flag, n_false + before, i - before)
     return jnp.zeros((n,), jnp.int32).at[dest].set(i, unique_indices=True)
-
-
-def _bundle_offsets(light: AreaLight, prefix: Array) -> tuple[Array, Array]:
-    """:func:`cell_offsets` for ``P`` points from their hash prefixes ``(P,)``:
-    ``u, v (P, L)``, the same numbers."""
-    i = jnp.arange(light.count)[None]
-    cx, cy = (i % light.nx).astype(jnp.float32), (i // light.nx).astype(jnp.float32)
-    if not light.jittered:
-        shape = (prefix.shape[0], light.count)
-        return jnp.broadcast_to((cx + 0.5) / light.nx, shape), jnp.broadcast_to((cy + 0.5) / light.ny, shape)
-
-    def draw(stream):  # == sampling.uniform(seed, pixel, sample, depth, stream)
-        bits = sampling.lowbias32(prefix[:, None] ^ stream.astype(jnp.uint32)) >> 8
-        # < 2**24, so as int32 the same value (XLA:CPU converts int32 to
-        # float natively, uint32 in several steps).
-        bits = jax.lax.bitcast_convert_type(bits, jnp.int32)
-        return bits.astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
-
-    return (cx + draw(sampling.STREAM_LIGHT_X + 16 * i)) / light.nx, (cy + draw(sampling.STREAM_LIGHT_Y + 16 * i)) / light.ny
 
 
 def _pairwise_sum(x: Array) -> Array:

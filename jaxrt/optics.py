@@ -1,7 +1,7 @@
 """Reflection, refraction and Fresnel weights (report §7, §8, §10).
 
-Every function works on any batch shape: directions and normals are
-``(..., 3)``, scalars ``(...)``. Conventions: ``d`` is the incident direction
+Directions and normals are :class:`jaxrt.vec.V3` (three component arrays
+of any one shape), scalars arrays of that shape. Conventions: ``d`` is the incident direction
 (unit, pointing *towards* the surface) and ``n`` a unit normal facing the
 incoming ray (``dot(d, n) <= 0``); :func:`orient` produces that pair from a
 stored normal and tells whether the ray is inside the medium.
@@ -13,32 +13,50 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ._types import Array, Scalar, Vec3
-from .vec import dot
+from ._types import Array, Scalar
+from .vec import V3, dot, where
 
 
-def reflect(d: Vec3, n: Vec3) -> Vec3:
+def reflect(d: V3, n: V3) -> V3:
     """Eq. 7: ``d - 2 (n.d) n``. Keeps length and the angle to ``n``; an involution."""
-    return d - 2.0 * dot(n, d)[..., None] * n
+    return d - (2.0 * dot(n, d)) * n
 
 
 class Oriented(NamedTuple):
     """A normal facing the ray, and the refractive-index ratio for the crossing."""
 
-    normal: Vec3  # faces against d
+    normal: V3  # faces against d
     cos_i: Scalar  # cos of the incidence angle, >= 0
     eta: Scalar  # n_from / n_to
     entering: Array  # bool: the ray enters the medium (it was outside)
 
 
-def orient(d: Vec3, n_outward: Vec3, ior: Scalar, ior_outside: Scalar = 1.0) -> Oriented:
+def orient(d: V3, n_outward: V3, ior: Scalar, ior_outside: Scalar = 1.0) -> Oriented:
     """The report's inside/outside flip (§8): if ``d . n > 0`` the ray is inside the
     medium, so the normal is negated and the indices swap."""
     c = dot(d, n_outward)
     entering = c < 0
-    normal = jnp.where(entering[..., None], n_outward, -n_outward)
+    normal = where(entering, n_outward, -n_outward)
     eta = jnp.where(entering, ior_outside / ior, ior / ior_outside)
     return Oriented(normal, jnp.abs(c), eta, entering)
+
+
+class Refraction(NamedTuple):
+    """The refraction geometry of a batch of hits (what :func:`refraction` returns)."""
+
+    entering: Array  # bool: the ray enters the medium (it came from outside)
+    cos_i: Scalar  # cos of the incidence angle, >= 0
+    eta: Scalar  # n_from / n_to
+    tir: Array  # bool: total internal reflection
+    normal: V3  # the normal facing the incoming ray
+    direction: V3  # the refracted direction (the mirror direction under TIR)
+
+
+def refraction(d: V3, n_outward: V3, ior: Scalar) -> Refraction:
+    """:func:`orient` then :func:`refract`: everything a refractive material needs, once."""
+    ori = orient(d, n_outward, ior)
+    direction, tir = refract(d, ori.normal, ori.eta)
+    return Refraction(ori.entering, ori.cos_i, ori.eta, tir, ori.normal, direction)
 
 
 def cos2_transmitted(cos_i: Scalar, eta: Scalar) -> Scalar:
@@ -48,11 +66,17 @@ def cos2_transmitted(cos_i: Scalar, eta: Scalar) -> Scalar:
     also uses this number as "the percentage of light refracted" (eq. 12);
     that is an approximation, not a Fresnel transmittance: see
     :func:`fresnel_dielectric` for the exact value.
+
+    Evaluated as ``(1 - eta^2) + eta^2 cos^2``: the same number, but in float32
+    ``1 - cos^2`` rounds to 1 for ``cos < 1.7e-4``, which made a grazing ray
+    through an ``eta = 1`` boundary (no boundary at all) totally reflected;
+    this form gives ``cos^2`` there, exactly as it should.
     """
-    return 1.0 - eta * eta * (1.0 - cos_i * cos_i)
+    e2 = eta * eta
+    return (1.0 - e2) + e2 * (cos_i * cos_i)
 
 
-def refract(d: Vec3, n: Vec3, eta: Scalar) -> tuple[Vec3, Array]:
+def refract(d: V3, n: V3, eta: Scalar) -> tuple[V3, Array]:
     """Eq. 9 (Heckbert 1989): ``eta d + (eta cos_i - sqrt(cos2)) n`` for unit ``d``, ``n``
     with ``n`` facing the ray, ``cos_i = -d.n``.
 
@@ -65,8 +89,8 @@ def refract(d: Vec3, n: Vec3, eta: Scalar) -> tuple[Vec3, Array]:
     cos_i = jnp.clip(-dot(d, n), 0.0, 1.0)
     k = cos2_transmitted(cos_i, eta)
     tir = k < 0
-    t = eta[..., None] * d + (eta * cos_i - jnp.sqrt(jnp.maximum(k, 0.0)))[..., None] * n
-    return jnp.where(tir[..., None], reflect(d, n), t), tir
+    t = eta * d + (eta * cos_i - jnp.sqrt(jnp.maximum(k, 0.0))) * n
+    return where(tir, reflect(d, n), t), tir
 
 
 class Fresnel(NamedTuple):

@@ -46,7 +46,8 @@ import numpy as np
 from .camera import Camera, move, move_light, rotate_yaw
 from .io import encode_srgb
 from .lights import move_area_light
-from .render import Settings, render
+from .render import render
+from .settings import Settings
 from .scene import Scene
 
 #: VTK reads this when it creates a render window; EGL needs no X display.
@@ -613,7 +614,7 @@ def explore(scene: Scene, camera: Camera, settings: Settings = Settings(), *,
 
         def with_reflectance(scene, camera, settings, r):
             refl = scene.materials.reflectance.at[7].set(r)
-            m = dataclasses.replace(scene.materials, reflectance=refl)
+            m = scene.materials.replace(reflectance=refl)
             return scene.replace(materials=m), camera, settings
 
         explore(p.scene, p.camera, p.settings, adjust=with_reflectance,

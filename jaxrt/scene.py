@@ -24,22 +24,11 @@ import numpy as np
 
 from ._types import Array
 
-#: Material kinds, in the report's language. A material's kind is static.
-MATERIAL_KINDS = (
-    "diffuse",  # §4: rho * (D + N)
-    "mirror",  # §7: perfect specular reflection
-    "glass",  # §8: refraction only (optionally smoked)
-    "glass_fresnel",  # §10, eq. 12: refraction and reflection
-    "semi_specular",  # §10, eq. 13: r * diffuse + (1 - r) * mirror
-    "emitter",  # §11: the light surface; returns the light power
-)
-
-
 class SceneError(ValueError):
     """A scene description that cannot be rendered; the message names the field."""
 
 
-def _pytree(cls=None, *, static: Sequence[str] = ()):
+def pytree_dataclass(cls=None, *, static: Sequence[str] = ()):
     """Register a frozen dataclass as a pytree with the given static fields."""
 
     def wrap(cls):
@@ -51,7 +40,7 @@ def _pytree(cls=None, *, static: Sequence[str] = ()):
     return wrap(cls) if cls is not None else wrap
 
 
-@_pytree
+@pytree_dataclass
 class Triangles:
     """``T`` triangles.
 
@@ -76,7 +65,7 @@ class Triangles:
         return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
 
 
-@_pytree
+@pytree_dataclass
 class Spheres:
     """``S`` spheres: ``center (S, 3)``, ``radius (S,)``, ``material (S,)`` int32."""
 
@@ -89,39 +78,62 @@ class Spheres:
         return self.center.shape[0]
 
 
-@_pytree(static=("kinds",))
+@pytree_dataclass(static=("kinds",))
 class Materials:
     """The material table, one row per material.
 
     Attributes:
-      albedo: ``(M, 3)`` linear RGB reflectance ``rho``.
-      ior: ``(M,)`` index of refraction (glass kinds; 1.52 by default).
-      reflectance: ``(M,)`` the semi-specular ``r`` of eq. 13 (0.8 by default).
-      absorption: ``(M,)`` fraction of refracted light lost on entering glass
-        (the report's 5 % smoked glass); 0 for clear glass.
-      kinds: static tuple of kind names, one per row (see ``MATERIAL_KINDS``).
+      params: ``name -> (M,)`` or ``(M, 3)`` float32: every parameter of every
+        registered kind (:mod:`jaxrt.materials`), one column per number; a row
+        whose kind does not read a parameter holds its default.
+      kinds: static tuple of kind names, one per row (see
+        :data:`jaxrt.materials.KINDS`).
     """
 
-    albedo: Array
-    ior: Array
-    reflectance: Array
-    absorption: Array
+    params: dict
     kinds: tuple[str, ...] = field(default=())
 
     @property
     def count(self) -> int:
         return len(self.kinds)
 
+    # The report's parameters by name (every registered kind's parameter is in ``params``).
+    albedo = property(lambda self: self.params["albedo"], doc="``(M, 3)`` linear RGB reflectance ``rho``.")
+    ior = property(lambda self: self.params["ior"], doc="``(M,)`` index of refraction (glass kinds).")
+    reflectance = property(lambda self: self.params["reflectance"], doc="``(M,)`` semi-specular ``r`` (eq. 13).")
+    absorption = property(lambda self: self.params["absorption"], doc="``(M,)`` share lost entering glass.")
+
+    def replace(self, kinds: tuple[str, ...] | None = None, **params) -> "Materials":
+        """The table with some parameter columns (``albedo=...``, ``reflectance=...``) or the kinds replaced."""
+        unknown = set(params) - set(self.params)
+        if unknown:
+            raise SceneError(f"materials: unknown parameter {sorted(unknown)[0]!r}; use one of {', '.join(self.params)}")
+        return Materials({**self.params, **params}, self.kinds if kinds is None else tuple(kinds))
+
     def has(self, *kinds: str) -> bool:
         """Whether any row has one of ``kinds`` (a static, trace-time fact)."""
         return any(k in kinds for k in self.kinds)
+
+    def rows(self, kind: str) -> list[int]:
+        """The rows of kind ``kind`` (static)."""
+        return [i for i, k in enumerate(self.kinds) if k == kind]
 
     def is_kind(self, *kinds: str) -> Array:
         """``(M,)`` bool constant: which rows have one of ``kinds``."""
         return jnp.asarray([k in kinds for k in self.kinds], dtype=bool)
 
+    def param_table(self) -> Array:
+        """``(M, K)`` float32: the parameters side by side, in :func:`jaxrt.materials.columns` order."""
+        from . import materials
 
-@_pytree
+        cols = []
+        for name, (_, size) in materials.columns().items():
+            a = self.params[name]
+            cols.append(a.reshape(a.shape[0], size))
+        return jnp.concatenate(cols, axis=1)
+
+
+@pytree_dataclass
 class PointLight:
     """A point light: ``position (3,)`` world space, ``power (3,)`` RGB (the report's ``P``)."""
 
@@ -129,7 +141,7 @@ class PointLight:
     power: Array
 
 
-@_pytree
+@pytree_dataclass
 class Scene:
     """Everything the renderer needs besides the camera and the settings.
 
@@ -209,16 +221,52 @@ def _vec3(name: str, value, *, nonnegative: bool = False) -> np.ndarray:
     return arr
 
 
-def make_material(
-    kind: str = "diffuse",
-    albedo=(0.75, 0.75, 0.75),
-    *,
-    ior: float = 1.52,
-    reflectance: float = 0.8,
-    absorption: float = 0.0,
-) -> dict:
-    """One material row as a plain dict (validated by :func:`make_scene`)."""
-    return dict(kind=kind, albedo=albedo, ior=ior, reflectance=reflectance, absorption=absorption)
+def make_material(kind: str = "diffuse", albedo=(0.75, 0.75, 0.75), **params) -> dict:
+    """One material row as a plain dict (validated by :func:`make_scene`).
+
+    ``kind`` is a registered material (:data:`jaxrt.materials.KINDS`); the
+    other keywords are its parameters (e.g. ``ior``, ``reflectance``,
+    ``absorption``); left out, a parameter takes its default.
+    """
+    return dict(kind=kind, albedo=albedo, **params)
+
+
+def _material_rows(materials: Sequence[dict]) -> tuple[tuple[str, ...], dict]:
+    """Validate material rows against the registry: ``(kinds, name -> float64 array)``."""
+    from . import materials as registry
+
+    if not materials:
+        raise SceneError("materials: the scene needs at least one material; add make_material()")
+    declared = registry.params()
+    kinds, values = [], {name: [] for name in declared}
+    for i, m in enumerate(materials):
+        kind = m.get("kind", "diffuse")
+        if kind not in registry.REGISTRY:
+            raise SceneError(
+                f"materials[{i}].kind: unknown material {kind!r}; use one of {', '.join(registry.KINDS)}"
+            )
+        kinds.append(kind)
+        own = {p.name for p in registry.get(kind).params}
+        for key in m:
+            if key != "kind" and key not in declared:
+                raise SceneError(f"materials[{i}].{key}: unknown parameter; {kind} takes "
+                                 f"{', '.join(sorted(own)) or 'none'}")
+        for name, p in declared.items():
+            field_name = f"materials[{i}].{name}"
+            raw = m.get(name, p.default)
+            if p.size == 3:
+                v = _vec3(field_name, raw, nonnegative=p.lo >= 0)
+            else:
+                try:
+                    v = float(raw)
+                except (TypeError, ValueError):
+                    raise SceneError(f"{field_name}: expected a number, got {raw!r}") from None
+                if name == "ior" and (not np.isfinite(v) or v < p.lo):
+                    raise SceneError(f"{field_name}: {v} is not an index of refraction; use a value >= 1")
+                if not (p.lo <= v <= p.hi):
+                    raise SceneError(f"{field_name}: {v} is outside [{p.lo}, {p.hi}]; use a fraction")
+            values[name].append(v)
+    return tuple(kinds), {k: np.asarray(v, np.float64) for k, v in values.items()}
 
 
 def make_scene(
@@ -249,28 +297,7 @@ def make_scene(
         wrong shapes, degenerate triangles, non-positive radii, unknown material
         kinds, out-of-range material ids and unphysical material parameters.
     """
-    if not materials:
-        raise SceneError("materials: the scene needs at least one material; add make_material()")
-    kinds = []
-    albedo, ior, refl, absorb = [], [], [], []
-    for i, m in enumerate(materials):
-        kind = m.get("kind", "diffuse")
-        if kind not in MATERIAL_KINDS:
-            raise SceneError(
-                f"materials[{i}].kind: unknown material {kind!r}; use one of {', '.join(MATERIAL_KINDS)}"
-            )
-        kinds.append(kind)
-        a = _vec3(f"materials[{i}].albedo", m.get("albedo", (0.75,) * 3), nonnegative=True)
-        albedo.append(a)
-        n = float(m.get("ior", 1.52))
-        if not np.isfinite(n) or n < 1.0:
-            raise SceneError(f"materials[{i}].ior: {n} is not an index of refraction; use a value >= 1")
-        ior.append(n)
-        for key, lst in (("reflectance", refl), ("absorption", absorb)):
-            v = float(m.get(key, 0.8 if key == "reflectance" else 0.0))
-            if not (0.0 <= v <= 1.0):
-                raise SceneError(f"materials[{i}].{key}: {v} is outside [0, 1]; use a fraction")
-            lst.append(v)
+    kinds, params = _material_rows(materials)
     n_mat = len(kinds)
 
     def _ids(name, value, count):
@@ -321,10 +348,7 @@ def make_scene(
     return Scene(
         triangles=Triangles(vertices=f32(tris), material=i32(tri_mat)),
         spheres=Spheres(center=f32(centers), radius=f32(radii), material=i32(sph_mat)),
-        materials=Materials(
-            albedo=f32(albedo), ior=f32(ior), reflectance=f32(refl), absorption=f32(absorb),
-            kinds=tuple(kinds),
-        ),
+        materials=Materials(params={k: f32(v) for k, v in params.items()}, kinds=kinds),
         light=PointLight(
             position=f32(_vec3("light_position", light_position)),
             power=f32(_vec3("light_power", light_power, nonnegative=True)),

@@ -1,7 +1,10 @@
-"""Surface records and the report's direct light (§4).
+"""Surface records, spawn offsets and the report's direct light (§4), on component arrays.
 
-Intersection returns only ``(t, prim)``; the surface record (point, normal,
-material) is built once for the winning primitive here.
+Intersection returns only ``(t, prim)``; the surface record (point, normals,
+material) is built once for the winning primitive here, from one small
+per-primitive table (:func:`hit_table`) gathered a column at a time. Every
+integrator shades through these functions; every vector is a
+:class:`jaxrt.vec.V3`.
 """
 
 from __future__ import annotations
@@ -11,7 +14,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._types import Array, Vec3
+from . import materials
+from ._types import Array
+from .vec import V3, as_v3, dot, face_forward, max_abs
 
 #: Relative offset of secondary-ray origins along the normal. A hit point
 #: computed as ``o + t d`` in float32 is off by a few ulps of
@@ -19,54 +24,29 @@ from ._types import Array, Vec3
 #: scene scale while staying far below a pixel's footprint.
 SPAWN_EPS = 2.0**-13
 
-
-# Three-component helpers written out by hand. ``vec.dot`` and ``vec.max_abs``
-# reduce over the last axis, and XLA:CPU makes every reduce the root of its own
-# fusion: one more full pass over the rays per use. These run once per ray per
-# frame (and per bounce), where written-out sums fuse into their neighbours and
-# saved about 1 ms of a 500 x 500 frame. Same formulas, same rounding up to FMA
-# contraction.
+#: The geometric columns of :func:`hit_table`: normal (triangles) or centre
+#: (spheres), material row, ``1 / r`` (spheres; 0 for triangles), extent.
+NORMAL, MATERIAL, INV_RADIUS, EXTENT = 0, 3, 4, 5
+#: Material parameters follow, in :func:`jaxrt.materials.columns` order.
+FIRST_PARAM = 6
 
 
-def _dot(a: Vec3, b: Vec3) -> Array:
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+def primitive_materials(scene) -> Array:
+    """``(P,)`` material row of each primitive (triangles, then spheres)."""
+    if scene.has_spheres:
+        return jnp.concatenate([scene.triangles.material, scene.spheres.material])
+    return scene.triangles.material
 
 
-def _max_abs(a: Vec3) -> Array:
-    return jnp.maximum(jnp.maximum(jnp.abs(a[..., 0]), jnp.abs(a[..., 1])), jnp.abs(a[..., 2]))
+def hit_table(scene) -> Array:
+    """``(P, K)`` float32, one row per primitive (triangles, then spheres): all a hit needs.
 
-
-def _face_forward(n: Vec3, d: Vec3) -> Vec3:
-    """``vec.face_forward``: flip ``n`` to face against ``d``."""
-    return jnp.where((_dot(n, d) > 0)[..., None], -n, n)
-
-
-class Surface(NamedTuple):
-    """Where a batch of rays landed.
-
-    ``point (N, 3)``; ``normal (N, 3)`` unit, facing the incoming ray;
-    ``geometric_normal (N, 3)`` unit, as stored (outward for spheres);
-    ``material (N,)`` row of the material table (0 on a miss);
-    ``hit (N,)`` bool; ``t (N,)``; ``extent (N,)`` the largest coordinate
-    magnitude of the hit primitive (its vertices, or centre plus radius),
-    which bounds the float32 error of the intersection (see :func:`spawn`).
-    """
-
-    point: Array
-    normal: Array
-    geometric_normal: Array
-    material: Array
-    hit: Array
-    t: Array
-    extent: Array
-
-
-def primitive_table(scene) -> Array:
-    """``(P, 6)`` float32, one row per primitive (triangles, then spheres), all a hit needs:
-
-    triangles ``(nx, ny, nz, material, 0, extent)``, spheres
-    ``(cx, cy, cz, material, 1 / r, extent)``; ``extent`` is the largest
-    coordinate magnitude of the primitive (see :class:`Surface`).
+    Columns: triangles ``(nx, ny, nz, material, 0, extent)``, spheres
+    ``(cx, cy, cz, material, 1 / r, extent)``, then the primitive's material
+    parameters (:func:`jaxrt.materials.columns`). ``extent`` is the largest
+    coordinate magnitude of the primitive, which bounds the float32 error of
+    a hit on it (see :func:`spawn`). Material ids are exact in float32 (far
+    below ``2**24``).
     """
     rows = []
     n_tri = scene.triangles.count
@@ -80,44 +60,82 @@ def primitive_table(scene) -> Array:
         extent = (jnp.max(jnp.abs(sph.center), axis=1) + sph.radius)[:, None]
         rows.append(jnp.concatenate([sph.center, sph.material[:, None].astype(jnp.float32),
                                      1.0 / sph.radius[:, None], extent], axis=-1))
-    return jnp.concatenate(rows)
+    params = scene.materials.param_table()
+    return jnp.concatenate([jnp.concatenate(rows), params[primitive_materials(scene)]], axis=1)
 
 
-def surface(scene, o: Vec3, d: Vec3, hit) -> Surface:
+class Surface(NamedTuple):
+    """Where a batch of rays landed; every leaf ``(N,)``, vectors as :class:`V3`.
+
+    ``point``; ``normal`` unit, facing the incoming ray; ``geometric_normal``
+    unit, as stored (outward for spheres); ``material`` row of the material
+    table (0 on a miss); ``hit`` bool; ``t`` (0 on a miss); ``extent`` the
+    largest coordinate magnitude of the hit primitive, which bounds the
+    float32 error of the intersection (see :func:`spawn`); ``prim`` the
+    primitive (0 on a miss) and ``table`` the :func:`hit_table` its
+    parameters are read from (:meth:`column`, :meth:`param`).
+    """
+
+    point: V3
+    normal: V3
+    geometric_normal: V3
+    material: Array
+    hit: Array
+    t: Array
+    extent: Array
+    prim: Array
+    table: Array
+
+    def column(self, k: int) -> Array:
+        """Column ``k`` of the hit table for each ray's primitive, ``(N,)``.
+
+        One gather per column: gathered as whole rows, each pass that reads a
+        column would read the whole row (measured slower, docs/performance.md).
+        """
+        return jnp.take(self.table[:, k], self.prim, mode="clip")
+
+    def param(self, name: str):
+        """Material parameter ``name`` of each ray's primitive: ``(N,)``, or a :class:`V3` for colours."""
+        k, size = materials.column(name)
+        if size == 1:
+            return self.column(FIRST_PARAM + k)
+        return V3(*(self.column(FIRST_PARAM + k + i) for i in range(3)))
+
+
+def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
     """Build the surface record of the closest hit ``hit`` of rays ``o + t d``.
 
-    Everything a hit needs to know about its primitive (normal or centre,
-    material) sits in one small per-primitive table, fetched with one gather:
-    each gathered array costs a pass over the rays, and this is done once per
-    frame (and per bounce) for every pixel.
+    ``o`` is a :class:`V3` of ``(N,)`` arrays, or of three scalars for rays
+    sharing one origin (camera rays, which lets XLA fold it into constants).
     """
-    t = hit.t
-    found = jnp.isfinite(t)
-    t_safe = jnp.where(found, t, 0.0)
-    point = o + t_safe[:, None] * d
-    n_tri = scene.triangles.count
+    o, d = as_v3(o), as_v3(d)
+    table = hit_table(scene) if table is None else table
+    found = jnp.isfinite(hit.t)
+    t = jnp.where(found, hit.t, 0.0)
     prim = jnp.maximum(hit.prim, 0)
-    row = jnp.take(primitive_table(scene), prim, axis=0, mode="clip")
-    material = row[:, 3].astype(jnp.int32)  # exact: ids are far below 2**24
-    if scene.has_spheres:
-        sphere_n = (point - row[:, :3]) * row[:, 4:5]  # eq. 6: (p - c) / r
-        normal = jnp.where((prim < n_tri)[:, None], row[:, :3], sphere_n) if n_tri else sphere_n
-        n2 = _dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
-        normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)[:, None]
-    else:
-        normal = row[:, :3]  # Triangles.normal is already unit
-    return Surface(
+    srf = Surface(None, None, None, None, found, t, None, prim, table)
+    point = o + t * d
+    normal = V3(srf.column(0), srf.column(1), srf.column(2))
+    if scene.has_spheres:  # eq. 6: (p - c) / r, normalised
+        sphere_n = (point - normal) * srf.column(INV_RADIUS)
+        if scene.triangles.count:
+            is_tri = prim < scene.triangles.count
+            normal = V3(*(jnp.where(is_tri, n, s) for n, s in zip(normal, sphere_n)))
+        else:
+            normal = sphere_n
+        n2 = dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
+        normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
+    # (Triangles.normal is unit already.)
+    return srf._replace(
         point=point,
-        normal=_face_forward(normal, d),
+        normal=face_forward(normal, d),
         geometric_normal=normal,
-        material=jnp.where(found, material, 0),
-        hit=found,
-        t=t_safe,
-        extent=jnp.where(found, row[:, 5], 0.0),
+        material=jnp.where(found, srf.column(MATERIAL).astype(jnp.int32), 0),
+        extent=jnp.where(found, srf.column(EXTENT), 0.0),
     )
 
 
-def spawn(point: Vec3, normal: Vec3, t: Array, toward: int = 1, extent=0.0) -> Vec3:
+def spawn(point: V3, normal: V3, t: Array, toward=1, extent=0.0) -> V3:
     """Origin for a secondary ray leaving ``point``, off the surface by a relative ``SPAWN_EPS``.
 
     ``toward=+1`` offsets to the side ``normal`` points to (reflection, shadow
@@ -128,37 +146,56 @@ def spawn(point: Vec3, normal: Vec3, t: Array, toward: int = 1, extent=0.0) -> V
     the size of its far vertices' ulps). So it holds for scenes from 1e-4 to
     1e4 units and for large primitives next to small ones.
     """
-    scale = jnp.maximum(jnp.maximum(_max_abs(point), t), extent) * SPAWN_EPS
-    return point + (toward * scale)[:, None] * normal
+    offset = toward * (jnp.maximum(jnp.maximum(max_abs(point), t), extent) * SPAWN_EPS)
+    return point + offset * normal
 
 
-def direct_light(scene, srf: Surface, intersector=None) -> Array:
-    """The report's eq. 4, ``D = P max(r.n, 0) / (4 pi r^2)``, with shadows when an
-    ``intersector`` is given (§4.2: ``D = 0`` when anything is closer than the light).
+def irradiance_factor(to_light: V3, normal: V3) -> Array:
+    """Eq. 4 without the light's power: ``max(r_hat . n, 0) / (4 pi r^2)`` for ``r = to_light``
+    (from the surface point to an isotropic point light) and unit ``normal``."""
+    r2 = dot(to_light, to_light)
+    cos = jnp.maximum(dot(to_light * jax.lax.rsqrt(r2), normal), 0.0)
+    return cos / (4 * jnp.pi * r2)
 
-    Returns ``(N, 3)``. Traced under the scopes ``direct_light`` and
-    ``shadow_rays``, which tests look for in the jaxpr.
+
+def point_light_factor(scene, srf: Surface, intersector=None, viewer=None) -> Array:
+    """Eq. 4 without the light's power: ``max(r . n, 0) / (4 pi r^2)`` per point, ``(N,)``,
+    and 0 in shadow (§4.2) when an ``intersector`` is given.
+
+    The shadow ray is the segment between the offset origin (:func:`spawn`)
+    and the light, traced from the light's end as ``L + t (origin - L)``,
+    ``t`` in ``(0, 1)``: all shadow rays then share one origin (the light),
+    which a kernel can fold into per-primitive constants as it does for camera
+    rays, and the segment needs no normalisation. Anything strictly between
+    the two ends blocks the light either way. ``viewer``: where the rays that
+    found these points started, if they share one origin (the camera); the
+    intersector may then skip primitives no segment can cross
+    (:func:`jaxrt.accel.culling.shadow_keep`).
     """
-    with jax.named_scope("direct_light"):
-        return _direct_light(scene, srf, intersector)
-
-
-def _direct_light(scene, srf, intersector):
-    to_light = scene.light.position - srf.point
-    r2 = _dot(to_light, to_light)
-    r_hat = to_light * jax.lax.rsqrt(r2)[:, None]
-    cos = jnp.maximum(_dot(r_hat, srf.normal), 0.0)
-    D = scene.light.power * (cos / (4 * jnp.pi * r2))[:, None]
+    light = V3.of(scene.light.position)
+    g = irradiance_factor(light - srf.point, srf.normal)
     if intersector is None:
-        return D
+        return g
     with jax.named_scope("shadow_rays"):
         origin = spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
-        # The shadow ray is the segment between the offset origin and the
-        # light, traced from the light's end as L + t (origin - L), t in (0, 1):
-        # all shadow rays then share one origin (the light), which a kernel can
-        # fold into per-triangle constants as it does for camera rays, and the
-        # segment needs no normalisation (docs/performance.md). Anything
-        # strictly between the two ends blocks the light either way.
-        light = scene.light.position
-        blocked = intersector.occluded(scene, light, origin - light, jnp.ones_like(srf.t))
-        return jnp.where(blocked[:, None], 0.0, D)
+        blocked = intersector.occluded(scene, light, origin - light, jnp.ones_like(srf.t), viewer=viewer)
+    return jnp.where(blocked, 0.0, g)
+
+
+def direct_light(scene, srf: Surface, intersector=None, rng=None, viewer=None) -> V3:
+    """The report's eq. 4, ``D = P max(r.n, 0) / (4 pi r^2)``, summed over the scene's lights,
+    with shadows when an ``intersector`` is given (§4.2). ``(N,)`` per component.
+
+    With an area light (§11) ``D`` sums its grid of point lights
+    (:func:`jaxrt.lights.grid_direct_light`), ``rng`` keying the jittered
+    positions. Traced under the scopes ``direct_light`` and ``shadow_rays``,
+    which tests look for in the jaxpr.
+    """
+    from .lights import grid_direct_light  # lights builds on this module
+
+    with jax.named_scope("direct_light"):
+        if scene.area_light is not None:  # static
+            return grid_direct_light(scene, srf, intersector, rng)
+        g = point_light_factor(scene, srf, intersector, viewer)
+        power = scene.light.power
+        return V3(power[0] * g, power[1] * g, power[2] * g)

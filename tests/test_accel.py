@@ -1,8 +1,8 @@
 """accel.py: the fast kernels answer what the plain reference kernels answer.
 
-``trace.PlainIntersector`` (vmap of the one-ray functions of ``geometry``) is
+``accel.Reference`` (vmap of the one-ray functions of ``geometry``) is
 the reference. The fast kernel differs from it only in ways the docstring of
-``accel.FastIntersector`` lists, and each tolerance below says which one it
+``accel.BruteForce`` lists, and each tolerance below says which one it
 allows for. Shapes are fixed per test so every kernel compiles once.
 """
 
@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxrt
-from jaxrt import accel, camera as cam, shading, trace
+from jaxrt import accel, camera as cam, shading
 from jaxrt.render import render
 from tests._jaxpr import scopes_of
 
@@ -43,11 +43,11 @@ def _cornell_rays(name):
 
 
 _closest = {
-    (k, m): jax.jit(lambda s, o, d, k=k, m=m: trace.make_intersector(k, m).closest(s, o, d))
+    (k, m): jax.jit(lambda s, o, d, k=k, m=m: accel.make_intersector(k, m).closest(s, o, d))
     for k in ("plain", "fast") for m in METHODS
 }
 _occluded = {
-    (k, m): jax.jit(lambda s, o, d, t, k=k, m=m: trace.make_intersector(k, m).occluded(s, o, d, t))
+    (k, m): jax.jit(lambda s, o, d, t, k=k, m=m: accel.make_intersector(k, m).occluded(s, o, d, t))
     for k in ("plain", "fast") for m in METHODS
 }
 
@@ -87,7 +87,7 @@ def test_camera_rays_match_plain_kernel(name, method):
 def test_shadow_rays_match_plain_kernel(method):
     scene, o, d = _cornell_rays("fig15")
     srf = shading.surface(scene, o, d, _closest["plain", method](scene, o, d))
-    origin = shading.spawn(srf.point, srf.normal, srf.t)
+    origin = shading.spawn(srf.point, srf.normal, srf.t).stack()
     to_light = scene.light.position - origin
     dist = jnp.linalg.norm(to_light, axis=-1)
     toward = to_light / dist[:, None]
@@ -112,7 +112,7 @@ def test_shadow_rays_match_plain_kernel(method):
 def test_separate_carry_matches_packed_and_keeps_exact_t():
     scene, o, d = _cornell_rays("fig15")
     plain = _closest["plain", "moller-trumbore"](scene, o, d)
-    sep = jax.jit(lambda s, o, d: accel.make("moller-trumbore", pack=False).closest(s, o, d))(scene, o, d)
+    sep = jax.jit(lambda s, o, d: accel.BruteForce("moller-trumbore", pack=False).closest(s, o, d))(scene, o, d)
     _assert_same_hits(plain, sep, max_ties=0.01)
     hit = np.isfinite(np.asarray(plain.t))
     # Without packing only the float32 rounding of two arrangements of the
@@ -220,10 +220,10 @@ def test_random_scenes_match_plain_kernel_away_from_edges(seed, scale, shared, m
 def test_fast_camera_rays_are_the_camera_module_rays():
     c = cam.rotate_yaw(cam.move(cam.make_camera(37, 23), right=0.3, forward=0.2), 0.4)
     pix = jnp.arange(37 * 23, dtype=jnp.int32)
-    px, py = accel.pixel_centres(pix, 37)
+    px, py = cam.pixel_centres(pix, 37)
     np.testing.assert_array_equal(np.asarray(px), np.arange(37 * 23) % 37 + 0.5)
     np.testing.assert_array_equal(np.asarray(py), np.arange(37 * 23) // 37 + 0.5)
-    o, d = accel.primary_rays(c, px, py)
+    o, d = cam.primary_rays(c, px, py)
     o_ref, d_ref = cam.primary_rays(c, px, py)
     np.testing.assert_array_equal(np.asarray(o), np.asarray(o_ref))
     # Same formula, different rounding order: a few float32 ulps of a unit vector.
@@ -237,7 +237,7 @@ def test_pixel_centres_are_exact_at_row_boundaries(width):
     # image (32768 x 32768) has ids up to 2**30, beyond float32's 2**24.
     rows = np.unique(np.linspace(0, min(32768, (1 << 30) // width) - 1, 300).astype(np.int64))
     ids = np.concatenate([rows * width, rows * width + width - 1, rows * width + width // 2])
-    px, py = jax.jit(accel.pixel_centres, static_argnums=1)(jnp.asarray(ids, jnp.int32), width)
+    px, py = jax.jit(cam.pixel_centres, static_argnums=1)(jnp.asarray(ids, jnp.int32), width)
     np.testing.assert_array_equal(np.asarray(px), ids % width + 0.5)
     np.testing.assert_array_equal(np.asarray(py), ids // width + 0.5)
 
@@ -246,7 +246,7 @@ def test_scene_without_spheres_traces_no_sphere_code():
     with_spheres, _, d = _cornell_rays("fig15")
     without, _, _ = _cornell_rays("fig14")
     o = jnp.zeros(3)
-    fast = accel.make("inverse")
+    fast = accel.BruteForce("inverse")
     assert "sphere_test" in scopes_of(fast.closest, with_spheres, o, d)
     assert "sphere_test" in scopes_of(fast.occluded, with_spheres, o, d, jnp.ones(d.shape[0]))
     assert "sphere_test" not in scopes_of(fast.closest, without, o, d)
@@ -254,10 +254,10 @@ def test_scene_without_spheres_traces_no_sphere_code():
 
 
 def test_make_names_the_method():
-    assert trace.make_intersector("fast", "inverse").method == "inverse"
-    assert trace.make_intersector("fast", "moller-trumbore").name == "fast"
+    assert accel.make_intersector("fast", "inverse").method == "inverse"
+    assert accel.make_intersector("fast", "moller-trumbore").name == "fast"
     with pytest.raises(ValueError, match="method"):
-        accel.make("cramer")
+        accel.BruteForce("cramer")
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -279,3 +279,28 @@ def test_fast_image_matches_plain_image(name, method):
     # The typical pixel differs by the packed t alone (median 1e-6 seen);
     # a systematic error (a wrong factor in D, a wrong normal) would be 1e-3+.
     assert np.median(diff) < 1e-5
+
+
+def test_no_cliff_past_256_primitives():
+    """Past 2**MAX_ID_BITS primitives the packed key holds a loop step's places and the
+    step's winner moves into a carried id: the same hits as carrying t and the id apart."""
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-1, 1, (600, 3))
+    tris = centres[:, None] + rng.normal(scale=0.08, size=(600, 3, 3))
+    scene = jaxrt.make_scene(triangles=tris, spheres_center=[[0.0, 0.0, 0.5]], spheres_radius=[0.3],
+                             materials=[jaxrt.make_material()])
+    n = 4096
+    o = jnp.asarray(np.tile([0.0, 0.0, -3.0], (n, 1)), jnp.float32)
+    d = rng.normal(size=(n, 3)) * [0.3, 0.3, 0.0] + [0.0, 0.0, 1.0]
+    d = jnp.asarray(d / np.linalg.norm(d, axis=1, keepdims=True), jnp.float32)
+    by_steps = jax.jit(lambda s, o, d: accel.BruteForce().closest(s, o, d))(scene, o, d)
+    apart = jax.jit(lambda s, o, d: accel.BruteForce(pack=False).closest(s, o, d))(scene, o, d)
+    hit = np.isfinite(np.asarray(apart.t))
+    assert 0.3 < hit.mean() < 0.99
+    np.testing.assert_array_equal(np.asarray(by_steps.prim), np.asarray(apart.prim))
+    # t is short by at most 2**-19 relative (four place bits), never long.
+    t0, t1 = np.asarray(apart.t)[hit], np.asarray(by_steps.t)[hit]
+    assert (t1 <= t0).all() and ((t0 - t1) <= 2.0**-19 * t0).all()
+    # And the reference kernel agrees but for rounding ties at shared edges.
+    plain = jax.jit(lambda s, o, d: accel.Reference().closest(s, o, d))(scene, o, d)
+    assert (np.asarray(plain.prim) != np.asarray(apart.prim)).mean() < 1e-3

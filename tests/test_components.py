@@ -1,9 +1,9 @@
-"""The direct-light integrator on component arrays (integrators/report.radiance_components).
+"""The direct-light frame with culling, and the culling tests themselves.
 
-With the fast kernel and a point light, ``render_points`` traces camera rays as
-three ``(N,)`` direction arrays end to end (docs/performance.md says why). The
-``(N, 3)`` path, ``report.radiance``, is still what area lights and the bounce
-loop's callers use, so the two must agree.
+``render_points`` with ``in_pixel=True`` lets the brute-force intersector skip
+triangles no camera ray of a chunk's rows can meet, and shadow rays skip
+triangles no segment can cross (``jaxrt.accel.culling``): the frame must be
+what it is without culling.
 """
 
 import jax
@@ -16,24 +16,21 @@ from hypothesis import strategies as st
 
 import jaxrt
 from jaxrt import accel
-from jaxrt.integrators import report
-from jaxrt.lights import RandomContext
-from jaxrt.trace import make_intersector
+from jaxrt.camera import pixel_centres
 
 W, H = 40, 32
 
 
 def _both(scene, camera, settings):
-    """The frame through render_image (component path, in chunks of 4 rows: camera
-    culling per chunk), and the (N, 3) path on every pixel at once (no culling)."""
+    """The frame through render_image (in chunks of 4 rows: camera culling per chunk),
+    and every pixel at once through render_points without the in-pixel promise
+    (no camera culling)."""
     ids = jnp.arange(camera.width * camera.height, dtype=jnp.int32)
-    intr = make_intersector("fast", settings.method)
 
     @jax.jit
     def vector_path(scene, camera):
-        px, py = accel.pixel_centres(ids, camera.width)
-        o, d = accel.primary_rays(camera, px, py)
-        return report.radiance(scene, o, d, settings, intr, RandomContext(0, ids, 0, 0))
+        px, py = pixel_centres(ids, camera.width)
+        return jaxrt.render_points(scene, camera, settings, px, py, ids, 0)
 
     chunked = settings.replace(chunk_size=4 * W)
     new = jax.jit(lambda scene, camera: jaxrt.render_image(scene, camera, chunked))(scene, camera)
@@ -72,15 +69,15 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_component_path_equals_the_vector_path(case):
+def test_culling_changes_no_pixel(case):
     scene, camera, settings = CASES[case]()
     new, old = _both(scene, camera, settings)
     assert np.isfinite(new).all() and new.shape == (W * H, 3)
     assert np.ptp(new) > 0.1  # a real picture, not a constant
-    # The same formulas in the same order, and culling removes only
-    # triangles no ray can meet; only the fusions around the formulas differ,
-    # and XLA may contract a multiply-add in one and not the other: a few
-    # float32 ulps of colours of order 1.
+    # Culling removes only triangles no ray can meet; only the fusions around
+    # the formulas differ (chunks of 160 pixels against one of 1280), and XLA
+    # may contract a multiply-add in one and not the other: a few float32 ulps
+    # of colours of order 1.
     np.testing.assert_allclose(new, old, rtol=1e-6, atol=1e-6)
 
 
@@ -92,31 +89,19 @@ def test_emitter_pixels_show_the_light_power():
     assert 0.05 < is_power.mean() < 0.9  # the back wall is part of the frame, not all of it
 
 
-def test_render_takes_the_component_path_for_the_fast_kernel(monkeypatch):
-    p = jaxrt.get_preset("cornell", W, H)
-    calls = []
-    real = report.radiance_components
-    monkeypatch.setattr(report, "radiance_components", lambda *a: calls.append(1) or real(*a))
-    jax.make_jaxpr(lambda sc, c: jaxrt.render_image(sc, c, p.settings))(p.scene, p.camera)
-    assert calls
-    calls.clear()
-    jax.make_jaxpr(lambda sc, c: jaxrt.render_image(sc, c, p.settings.replace(kernel="plain")))(p.scene, p.camera)
-    assert not calls  # the plain kernel keeps the (N, 3) reference path
-
-
 # --------------------------------------------------------------------------
-# Culling (accel.camera_keep, accel.shadow_keep)
+# Culling (accel.culling.camera_keep, accel.culling.shadow_keep)
 # --------------------------------------------------------------------------
 
 
 def test_culling_in_the_cornell_box_drops_walls_for_shadows_and_blocks_above_them():
     p = jaxrt.get_preset("cornell", 500, 500)
-    shadow = np.asarray(jax.jit(accel.shadow_keep)(p.scene, p.scene.light.position, p.camera.position))
+    shadow = np.asarray(jax.jit(accel.culling.shadow_keep)(p.scene, p.scene.light.position, p.camera.position))
     # The light is inside the closed room: no wall can shadow anything; the
     # two blocks (10 triangles each) can.
     walls = np.arange(10)
     assert not shadow[walls].any() and shadow[10:].all()
-    rows = jax.jit(accel.camera_keep)
+    rows = jax.jit(accel.culling.camera_keep)
     top = np.asarray(rows(p.scene, p.camera, jnp.float32(0), jnp.float32(130)))
     bottom = np.asarray(rows(p.scene, p.camera, jnp.float32(375), jnp.float32(500)))
     assert top.sum() < 10 < bottom.sum() < 30  # rows above the blocks meet none of them
@@ -124,13 +109,13 @@ def test_culling_in_the_cornell_box_drops_walls_for_shadows_and_blocks_above_the
 
 @jax.jit
 def _camera_check(scene, camera, px, py, y0, y1):
-    o, d = accel.primary_rays(camera, px, py)
-    return accel.make("moller-trumbore").closest(scene, o, d).prim, accel.camera_keep(scene, camera, y0, y1)
+    o, d = jaxrt.camera.primary_rays(camera, px, py)
+    return accel.BruteForce("moller-trumbore").closest(scene, o, d).prim, accel.culling.camera_keep(scene, camera, y0, y1)
 
 
 @jax.jit
 def _blocked(scene, light, ends):
-    return accel.make("moller-trumbore").occluded(scene, light, ends - light, jnp.full(ends.shape[0], 1 - 1e-4))
+    return accel.BruteForce("moller-trumbore").occluded(scene, light, ends - light, jnp.full(ends.shape[0], 1 - 1e-4))
 
 
 @given(seed=st.integers(0, 2**31 - 1), y0=st.floats(0, 60), span=st.floats(0.5, 20))
@@ -168,7 +153,7 @@ def test_shadow_culling_keeps_every_triangle_that_blocks_a_segment(seed):
     k = rng.integers(0, len(tris), 3000)
     b = rng.dirichlet(np.ones(3), 3000).astype(np.float32)
     ends = np.einsum("nk,nkj->nj", b, tris[k])
-    keep = np.asarray(jax.jit(accel.shadow_keep)(scene, light, jnp.asarray([0.0, 0.0, -0.95])))  # viewer inside too
+    keep = np.asarray(jax.jit(accel.culling.shadow_keep)(scene, light, jnp.asarray([0.0, 0.0, -0.95])))  # viewer inside too
     for j in np.nonzero(~keep)[0]:  # each culled triangle alone blocks nothing
         alone = jaxrt.make_scene(triangles=tris[j:j + 1], triangle_material=[0], materials=[jaxrt.make_material()])
         assert not np.asarray(_blocked(alone, light, jnp.asarray(ends))).any()
@@ -196,7 +181,7 @@ def test_a_box_lit_inside_and_seen_outside_keeps_its_walls_and_its_shadow():
                              ambient=(0.1, 0.1, 0.1))
     camera = jaxrt.make_camera(W, H, position=(0.3, 0.2, -3.0))
     settings = jaxrt.Settings()
-    keep = np.asarray(jax.jit(accel.shadow_keep)(scene, scene.light.position, camera.position))
+    keep = np.asarray(jax.jit(accel.culling.shadow_keep)(scene, scene.light.position, camera.position))
     assert keep.any()
     new, old = _both(scene, camera, settings)
     np.testing.assert_allclose(new, old, rtol=1e-6, atol=1e-6)  # as in the test above

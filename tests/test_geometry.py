@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 import jaxrt
 from jaxrt import geometry
 from jaxrt.shading import spawn
+from jaxrt.vec import V3
 
 B = 256
 #: float32 unit roundoff.
@@ -42,7 +43,7 @@ def _spawn_from_hit(o, d, t, n):
     p = o + t[:, None] * d
     n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
     n = jnp.where((jnp.sum(n * d, -1) > 0)[:, None], -n, n)
-    return p, n, spawn(p, n, t)
+    return p, n, spawn(V3.of(p), V3.of(n), t).stack()
 
 
 def units(k: int):

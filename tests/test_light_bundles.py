@@ -8,24 +8,24 @@ import pytest
 
 import jaxrt
 from jaxrt import accel, lights, shading
-from jaxrt.lights import RandomContext
-from jaxrt.trace import PlainIntersector
+from jaxrt.sampling import RandomContext
+from jaxrt.accel import Reference as PlainIntersector
 from tests.test_lights import POINTS, floor_points, floor_scene, with_area
 
-FAST = accel.make("moller-trumbore")
+FAST = accel.BruteForce("moller-trumbore")
 
 
 def _segments(name, size, seed=0):
     """Shaded points of preset ``name`` and their jittered light offsets."""
     p = jaxrt.get_preset(name, size, size)
     ids = jnp.arange(size * size)
-    px, py = accel.pixel_centres(ids, size)
-    o, d = accel.primary_rays(p.camera, px, py)
+    px, py = jaxrt.camera.pixel_centres(ids, size)
+    o, d = jaxrt.camera_rays(p.camera, px, py)
     srf = shading.surface(p.scene, o, d, FAST.closest(p.scene, o, d))
-    origin = shading.spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
+    origin = shading.spawn(srf.point, srf.normal, srf.t, extent=srf.extent).stack()
     light = p.scene.area_light
     prefix = jaxrt.sampling.hash_ints(jnp.uint32(seed), ids, jnp.zeros_like(ids), 0)
-    u, v = lights._bundle_offsets(light, prefix)
+    u, v = lights.offsets(light, prefix)
     return p.scene, origin, (light.corner, light.edge_u, light.edge_v), u, v
 
 
@@ -62,8 +62,8 @@ def test_blocker_gives_exact_black_and_penumbra_is_bounded(side, jittered):
 
     @jax.jit(static_argnames="shadows")
     def grid(scene, srf, shadows):
-        rng = RandomContext(0, jnp.arange(srf.point.shape[0]), 0, 0)
-        return lights.grid_direct_light(scene, srf, FAST if shadows else None, rng, shading.direct_light)[:, 0]
+        rng = RandomContext(0, jnp.arange(srf.t.shape[0]), 0, 0)
+        return lights.grid_direct_light(scene, srf, FAST if shadows else None, rng).x
 
     hidden = with_area(floor_scene(blocker=(-1.0, 1.0, -1.0, 1.0)), side, side, jittered)
     np.testing.assert_array_equal(np.asarray(grid(hidden, srf, True)), 0.0)

@@ -8,9 +8,11 @@ import pytest
 
 import jaxrt
 from jaxrt import lights, render, render_image
-from jaxrt.lights import AreaLight, RandomContext
-from jaxrt.shading import Surface, direct_light
-from jaxrt.trace import PlainIntersector
+from jaxrt.lights import AreaLight
+from jaxrt.sampling import RandomContext
+from jaxrt.shading import Surface
+from jaxrt.vec import V3
+from jaxrt.accel import Reference as PlainIntersector
 from tests._jaxpr import scopes_of
 
 H = 0.5  # height of the light above the floor
@@ -43,13 +45,15 @@ def floor_points(xz):
     n = len(xz)
     point = jnp.asarray(np.stack([xz[:, 0], np.ones(n), xz[:, 1]], -1), jnp.float32)
     up = jnp.broadcast_to(jnp.asarray([0.0, -1.0, 0.0]), (n, 3))  # faces the light (y is down)
-    return Surface(point, up, up, jnp.zeros(n, jnp.int32), jnp.ones(n, bool), jnp.ones(n), jnp.full((n,), 10.0))
+    point, up = V3.of(point), V3.of(up)
+    return Surface(point, up, up, jnp.zeros(n, jnp.int32), jnp.ones(n, bool), jnp.ones(n), jnp.full((n,), 10.0),
+                   jnp.zeros(n, jnp.int32), jnp.zeros((1, 1), jnp.float32))
 
 
 @jax.jit(static_argnames=("shadows",))
 def grid_light(scene, srf, pixel, seed, shadows=True):
     rng = RandomContext(seed, pixel, 0, 0)
-    return lights.grid_direct_light(scene, srf, PlainIntersector() if shadows else None, rng, direct_light)[:, 0]
+    return lights.grid_direct_light(scene, srf, PlainIntersector() if shadows else None, rng).x
 
 
 def analytic_irradiance(x, z):

@@ -7,11 +7,13 @@ so there is one compile per function, not one per example.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from jaxrt import optics
+from jaxrt.vec import V3
 
 BATCH = 64
 F32 = np.finfo(np.float32).eps  # 1.19e-7
@@ -33,8 +35,18 @@ def _facing(d, n):
     return np.where(flip, -n, n)
 
 
-reflect = jax.jit(optics.reflect)
-refract = jax.jit(optics.refract)
+# optics works on V3 (three component arrays); these take and give (..., 3) arrays.
+reflect = jax.jit(lambda d, n: optics.reflect(V3.of(d), V3.of(n)).stack())
+
+
+@jax.jit
+def refract(d, n, eta):
+    t, tir = optics.refract(V3.of(d), V3.of(n), eta)
+    return t.stack(), tir
+
+
+def orient(d, n, ior):
+    return optics.orient(V3.of(d), V3.of(n), ior)
 fresnel = jax.jit(optics.fresnel_dielectric)
 schlick = jax.jit(optics.fresnel_schlick)
 
@@ -147,8 +159,8 @@ def test_no_nan_for_any_unit_input_including_directions_in_the_surface():
         e = jnp.full((4,), eta, jnp.float32)
         t, _ = refract(f32(d), f32(n), e)
         outputs = [reflect(f32(d), f32(n)), t, *fresnel(f32(np.zeros(4)), e), schlick(f32(np.zeros(4)), e)]
-        ori = optics.orient(f32(d), f32(n), jnp.full((4,), 1.52))
-        outputs += [ori.normal, ori.cos_i, ori.eta]
+        ori = orient(f32(d), f32(n), jnp.full((4,), 1.52))
+        outputs += [ori.normal.stack(), ori.cos_i, ori.eta]
         for out in outputs:
             assert np.isfinite(np.asarray(out)).all()
 
@@ -156,16 +168,58 @@ def test_no_nan_for_any_unit_input_including_directions_in_the_surface():
 def test_orient_flips_the_normal_inside_the_medium():
     d = f32([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
     n_out = f32([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])  # outward normal facing -z
-    o = optics.orient(d, n_out, jnp.float32(1.52))
+    o = orient(d, n_out, jnp.float32(1.52))
     assert list(np.asarray(o.entering)) == [True, False]
-    np.testing.assert_allclose(np.asarray(o.normal), [[0, 0, -1], [0, 0, 1]])
+    np.testing.assert_allclose(np.asarray(o.normal.stack()), [[0, 0, -1], [0, 0, 1]])
     np.testing.assert_allclose(np.asarray(o.eta), [1 / 1.52, 1.52], rtol=1e-6)
 
 
 def test_optics_work_on_any_batch_shape():
     d = jnp.ones((2, 5, 3)) / np.sqrt(3)
     n = jnp.broadcast_to(jnp.asarray([0.0, 0.0, -1.0]), (2, 5, 3))
-    assert optics.reflect(d, n).shape == (2, 5, 3)
-    t, tir = optics.refract(d, n, jnp.full((2, 5), 0.66))
+    assert reflect(d, n).shape == (2, 5, 3)
+    t, tir = refract(d, n, jnp.full((2, 5), 0.66))
     assert t.shape == (2, 5, 3) and tir.shape == (2, 5)
     assert optics.fresnel_dielectric(jnp.ones((2, 5)), 0.66).r.shape == (2, 5)
+
+
+def test_no_boundary_reflects_nothing_even_at_grazing_incidence():
+    """eta = 1 is no boundary at all: R = 0 and the ray goes straight on, up to grazing.
+    (In float32 ``1 - cos^2`` rounds to 1 below cos = 1.7e-4, which made such a ray
+    totally reflected, R = 1; hypothesis found it at 20 000 examples.)"""
+    cos = np.array([1e-7, 1e-5, 1.6e-4, 1.8e-4, 0.01, 0.5, 1.0])
+    one = jnp.ones(len(cos), jnp.float32)
+    f = fresnel(f32(cos), one)
+    assert np.asarray(f.r).max() == 0.0
+    assert (np.asarray(optics.cos2_transmitted(f32(cos), one)) > 0).all()
+    sin = np.sqrt(1 - cos**2)
+    d = np.stack([sin, np.zeros_like(sin), cos], -1)
+    t, tir = refract(f32(d), f32(np.tile([0.0, 0.0, -1.0], (len(cos), 1))), one)
+    assert not np.asarray(tir).any()
+    np.testing.assert_allclose(np.asarray(t), d, atol=4 * F32)
+
+
+def _fresnel64(cos_i, eta):
+    k = 1 - eta**2 * (1 - cos_i**2)
+    if k <= 0:
+        return 1.0, k
+    ct = np.sqrt(k)
+    rs = ((eta * cos_i - ct) / (eta * cos_i + ct)) ** 2 if eta * cos_i + ct > 0 else 1.0
+    rp = ((cos_i - eta * ct) / (cos_i + eta * ct)) ** 2 if cos_i + eta * ct > 0 else 1.0
+    return 0.5 * (rs + rp), k
+
+
+@pytest.mark.slow
+@settings(max_examples=20000, deadline=None)
+@given(st.floats(0, 1, width=32), etas)
+def test_fresnel_agrees_with_float64_at_any_angle(cos_i, eta):
+    """Deep run (20 000 examples, as deep as the search that found the eta = 1 case):
+    float32 Fresnel within 1e-3 of float64 (the same float32 inputs), except within
+    rounding of the critical angle, where R jumps from below 1 to 1 (cos_t = sqrt(k)
+    has an infinite slope at k = 0: |k| < 1e-5 is skipped)."""
+    e = np.float32(eta)
+    truth, k = _fresnel64(float(cos_i), float(e))
+    if abs(k) < 1e-5:
+        return
+    r = float(fresnel(jnp.float32(cos_i), jnp.float32(e)).r)
+    assert abs(r - truth) < 1e-3, (cos_i, eta, r, truth)

@@ -3,12 +3,13 @@
 import importlib
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxrt
 from jaxrt import parallel, render
-from jaxrt.render import RenderInterrupted
+from jaxrt.parallel import RenderInterrupted
 
 
 @pytest.fixture(scope="module")
@@ -83,8 +84,8 @@ def test_batch_over_light_positions_with_vmap():
 
 
 def _ctrl_c_on_call(monkeypatch, name: str, call: int):
-    """Make ``jaxrt.render.<name>`` raise KeyboardInterrupt on its ``call``-th call (Ctrl-C then)."""
-    render_module = importlib.import_module("jaxrt.render")  # jaxrt.render is the function
+    """Make ``jaxrt.parallel.<name>`` raise KeyboardInterrupt on its ``call``-th call (Ctrl-C then)."""
+    render_module = importlib.import_module("jaxrt.parallel")  # where render_tiles and its tile kernels live
     real = getattr(render_module, name)
     calls = []
 
@@ -115,21 +116,15 @@ def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
 
 def test_tiles_deal_pixels_so_each_tile_gets_a_share_of_the_glass(fig29):
     """Tile k holds pixels k, k + T, ...: the costly region spreads over all tiles."""
-    render_module = importlib.import_module("jaxrt.render")
+    render_module = importlib.import_module("jaxrt.parallel")
     p = fig29
     tiles = render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=256, progress=False)
     n = p.camera.width * p.camera.height
     np.testing.assert_array_equal(tiles, np.asarray(render(p.scene, p.camera, p.settings)))
     # Every tile has about the same number of pixels that see glass or a
     # mirror (those whose path goes past depth 0).
-    from jaxrt import accel, trace
-    from jaxrt.integrators import whitted
-
-    ids = np.arange(n, dtype=np.int32)
-    px, py = accel.pixel_centres(ids, p.camera.width)
-    o, d = accel.primary_rays(p.camera, px, py)
-    _, stats = whitted.radiance(p.scene, o, d, p.settings, trace.make_intersector("fast", p.settings.method),
-                                ids, 0, return_stats=True)
+    ids = jnp.arange(n, dtype=jnp.int32)
+    _, stats = jax.jit(lambda s, c: jaxrt.render_pixels(s, c, p.settings, ids, 0, return_stats=True))(p.scene, p.camera)
     deep = np.asarray(stats.depth) > 0
     n_tiles = -(-n // 256)
     per_tile = np.array([deep[k::n_tiles].sum() for k in range(n_tiles)])
@@ -151,3 +146,16 @@ def test_ctrl_c_during_anti_aliasing_keeps_the_whole_frame(monkeypatch):
     np.testing.assert_array_equal(stop.image[stop.unsmoothed], plain[stop.unsmoothed])
     smoothed = ~stop.unsmoothed & (stop.image != plain).any(-1)
     assert smoothed.any()  # the first batch was kept
+
+
+def test_a_frame_of_one_tile_shows_a_progress_bar_when_it_runs_long(monkeypatch, capsys):
+    """``progress=None``: any frame still running after PROGRESS_DELAY seconds shows a bar
+    that ticks while its one tile runs. The tile is made to take 4 s (twice the delay)."""
+    import time
+
+    p = jaxrt.get_preset("fig14", 8, 8)
+    real = parallel._render_tile
+    monkeypatch.setattr(parallel, "_render_tile", lambda *a: (time.sleep(4.0), real(*a))[1])
+    parallel.render_tiles(p.scene, p.camera, p.settings)
+    err = capsys.readouterr().err
+    assert "render" in err and "64/64" in err

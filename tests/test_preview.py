@@ -129,7 +129,7 @@ def test_overview_preview_shape_and_floor():
     assert yellow.sum() >= 4, "the light glyph is not in the preview"
     # The green is the floor's: recolour the floor and it is gone.
     albedo = p.scene.materials.albedo.at[0].set(jnp.asarray([0.75, 0.15, 0.15]))
-    red_floor = p.scene.replace(materials=dataclasses.replace(p.scene.materials, albedo=albedo))
+    red_floor = p.scene.replace(materials=p.scene.materials.replace(albedo=albedo))
     assert _green(pvw.preview(red_floor, p.camera, window_size=(320, 240))).mean() < 1e-3
 
 
@@ -176,9 +176,9 @@ def test_explorer_moves_like_the_presets_without_recompiling():
     _, cam, _ = ex.state(focal_scale=2.0)
     assert float(cam.focal) == 48.0
     fig = ex.frame()
-    size = jaxrt.render._cache_size()
+    size = jaxrt.compiled_count()
     fig = ex.frame(yaw=-0.4, forward=0.5, light_right=0.3, focal_scale=1.5)
-    assert jaxrt.render._cache_size() == size, "moving the camera or light recompiled the kernel"
+    assert jaxrt.compiled_count() == size, "moving the camera or light recompiled the kernel"
     assert [a.get_title() for a in fig.axes] == ["jaxrt.render", "scene preview (pyvista)"]
     ex.close()
 
@@ -217,9 +217,9 @@ def test_explorer_light_sliders_move_an_area_light_its_surface_and_the_opening()
     np.testing.assert_allclose(v2[emits], v0[emits] + R @ np.array([0.0, 0.3, 0.0]), atol=1e-6)
     np.testing.assert_array_equal(v2[~emits], v0[~emits])
     # The rendered image follows (the light went right: the right half brightens), without recompiling.
-    size = jaxrt.render._cache_size()
+    size = jaxrt.compiled_count()
     moved = ex.render(light_right=0.3)
-    assert jaxrt.render._cache_size() == size, "moving the area light recompiled the kernel"
+    assert jaxrt.compiled_count() == size, "moving the area light recompiled the kernel"
     assert np.abs(moved - still).max() > 0.05
     half = still.shape[1] // 2
     gain = moved.mean(axis=(0, 2)) - still.mean(axis=(0, 2))

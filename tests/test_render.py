@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxrt
-from jaxrt import Settings, render, render_image
+from jaxrt import Settings, compiled_count, render, render_image
 from tests._jaxpr import scopes_of
 
 SIZE = 24  # tiny frames: these tests are about programs, not pictures
@@ -19,7 +19,7 @@ def fig14():
 def test_moving_light_or_changing_colour_does_not_recompile(fig14):
     p = fig14
     first = np.asarray(render(p.scene, p.camera, p.settings))
-    size = render._cache_size()
+    size = compiled_count()
     moved = jaxrt.move_light(p.scene, p.camera, right=0.2, down=0.3)
     recoloured = p.scene.replace(
         materials=p.scene.materials.__class__(
@@ -32,7 +32,7 @@ def test_moving_light_or_changing_colour_does_not_recompile(fig14):
     )
     turned = jaxrt.rotate_yaw(jaxrt.move(p.camera, forward=0.5), 0.2)
     images = [np.asarray(render(s, c, p.settings)) for s, c in ((moved, p.camera), (recoloured, p.camera), (p.scene, turned))]
-    assert render._cache_size() == size, "a traced change (light, colour, camera) recompiled the frame"
+    assert compiled_count() == size, "a traced change (light, colour, camera) recompiled the frame"
     for image in images:  # and each change did change the picture
         assert np.abs(image - first).max() > 1e-3
 
@@ -40,18 +40,18 @@ def test_moving_light_or_changing_colour_does_not_recompile(fig14):
 def test_seed_as_default_positional_or_keyword_shares_one_program(fig14):
     p = fig14
     render(p.scene, p.camera, p.settings)
-    size = render._cache_size()
+    size = compiled_count()
     render(p.scene, p.camera, p.settings, 3)
     render(p.scene, p.camera, p.settings, seed=4)
-    assert render._cache_size() == size
+    assert compiled_count() == size
 
 
 def test_changing_static_settings_compiles_a_new_program(fig14):
     p = fig14
     render(p.scene, p.camera, p.settings)
-    size = render._cache_size()
+    size = compiled_count()
     render(p.scene, p.camera, p.settings.replace(shadows=not p.settings.shadows))
-    assert render._cache_size() == size + 1
+    assert compiled_count() == size + 1
 
 
 @pytest.mark.parametrize("kernel", ["plain", "fast"])
@@ -141,6 +141,7 @@ def test_secondary_rays_leave_a_huge_triangle_near_the_origin():
     # with the primitive's extent (shading.Surface.extent).
     from jaxrt.geometry import intersect_triangle_moller_trumbore as mt
     from jaxrt.shading import spawn
+    from jaxrt.vec import V3
 
     n = np.array([np.sin(0.17), np.cos(0.17), 0.0])
     t1 = np.cross(n, [0, 0, 1.0])
@@ -155,6 +156,6 @@ def test_secondary_rays_leave_a_huge_triangle_near_the_origin():
     p = o + t[:, None] * d
     up = (n + 0.5 * rng.normal(size=(1000, 3)) * [1, 0, 1]).astype(np.float32)
     normal = np.broadcast_to(n.astype(np.float32), (1000, 3))
-    origin = spawn(p, normal, t, +1, extent=np.abs(v).max())
+    origin = spawn(V3.of(p), V3.of(normal), t, +1, extent=np.abs(v).max()).stack()
     assert np.isfinite(np.asarray(t)).all()
     assert not np.isfinite(np.asarray(f(origin, up))).any()

@@ -42,9 +42,7 @@ def test_scene_is_a_pytree_with_static_material_kinds():
     rebuilt = jax.tree_util.tree_unflatten(tree, leaves)
     assert rebuilt.materials.kinds == s.materials.kinds
     # kinds are aux data: they are not leaves and they are part of the tree's identity
-    other = s.replace(materials=s.materials.__class__(
-        s.materials.albedo, s.materials.ior, s.materials.reflectance, s.materials.absorption,
-        kinds=("mirror",) + s.materials.kinds[1:]))
+    other = s.replace(materials=s.materials.replace(kinds=("mirror",) + s.materials.kinds[1:]))
     assert jax.tree_util.tree_structure(other) != tree
 
 

@@ -7,9 +7,10 @@ import pytest
 
 import jaxrt
 from jaxrt import render, render_image
-from jaxrt.integrators import whitted
+from jaxrt.integrators import Context, whitted
+from jaxrt.vec import V3
 from jaxrt.shading import surface
-from jaxrt.trace import PlainIntersector
+from jaxrt.accel import Reference as PlainIntersector
 from tests._jaxpr import scopes_of
 
 SIZE = 24
@@ -71,11 +72,12 @@ def _glass_hits(name):
     o = jnp.broadcast_to(o, d.shape)
     n = d.shape[0]
     rng = np.random.default_rng(1)
-    paths = whitted.Paths(
-        o, d, jnp.asarray(rng.uniform(0, 1, n), jnp.float32), jnp.zeros(n, bool), jnp.ones(n, bool),
-        jnp.zeros(n, jnp.uint32),
-    )
-    contribution, children = whitted._shade(scene, paths, s, PlainIntersector())
+    weight = jnp.asarray(rng.uniform(0, 1, n), jnp.float32)
+    paths = whitted.Paths(V3.of(o), V3.of(d), weight, jnp.zeros(n, bool), jnp.ones(n, bool), jnp.zeros(n, jnp.uint32))
+    ctx = Context(s, PlainIntersector(), jnp.uint32(0), ids)
+    _, refl, refr = whitted.shade(scene, paths.origin, paths.direction, paths.weight, paths.inside, paths.alive,
+                                  paths.stream, 0, ctx)
+    children = jax.tree.map(lambda a, b: jnp.stack([a, b], 1), refl, refr)
     srf = surface(scene, o, d, PlainIntersector().closest(scene, o, d))
     kind = np.asarray(scene.materials.is_kind("glass_fresnel")[srf.material] & srf.hit)
     return paths, children, kind, scene
@@ -148,8 +150,8 @@ def test_min_weight_cut_changes_little_and_stats_show_depth():
     scene, camera, s = preset("fig29")
     ids = jnp.arange(SIZE * SIZE)
     o, d = jaxrt.primary_rays(camera, (ids % SIZE) + 0.5, (ids // SIZE) + 0.5)
-    run = jax.jit(lambda sc, st: whitted.radiance(sc, o, d, st, PlainIntersector(), ids, 0, return_stats=True),
-                  static_argnums=1)
+    run = jax.jit(lambda sc, st: jaxrt.render_pixels(sc, camera, st.replace(kernel="plain"), ids, 0,
+                                                     return_stats=True), static_argnums=1)
     full, stats_full = run(scene, s.replace(min_weight=0.0))
     cut, stats_cut = run(scene, s.replace(min_weight=1e-2))
     assert int(stats_full.depth.max()) > 2  # glass and mirrors bounce

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from .. import camera as cam
-from ..render import Settings
+from ..settings import Settings
 from ..scene import Scene, SceneError, make_material, make_scene
 import jax.numpy as jnp
 

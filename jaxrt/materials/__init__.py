@@ -1,0 +1,160 @@
+"""Materials: one interface, one module per kind, one registry.
+
+A material kind is a :class:`Material` subclass in a module of this package,
+listed once in :data:`REGISTRY`. It declares the parameters it reads
+(:class:`Param`: a column of the scene's material table, validated when the
+scene is built) and answers, for a batch of hits (:class:`Interaction`, all
+component arrays):
+
+* :meth:`Material.lobes`: what a Whitted-style integrator needs (report
+  §4-§10): the weight of the local (diffuse) colour, the weights of the
+  mirror-reflected and refracted rays, and light emitted;
+* :meth:`Material.sample`, :meth:`Material.eval`, :meth:`Material.pdf`: the
+  BSDF queries of a path tracer (in the spirit of pbrt-v4's BxDF and
+  Mitsuba 3's BSDF): a sampled direction with its weight
+  ``f cos / pdf``, pdf and delta flag; ``f cos`` for a given direction; its pdf.
+
+Integrators loop over the kinds present in a scene (a static fact), so a
+scene compiles only the materials it uses, and adding a kind touches no
+integrator: see ``docs/architecture.md`` ("Add a material").
+
+Both shading models go through the same kinds: ``model="report"`` uses the
+report's formulas (its eq. 12 transmittance, ``rho (D + N)``),
+``model="physical"`` Lambert's ``rho / pi`` and the exact Fresnel terms.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, NamedTuple
+
+from .._types import Array
+from ..optics import Refraction
+from ..vec import V3
+
+
+class Param(NamedTuple):
+    """One material parameter: a column (``size`` 1) or three (a linear RGB colour)."""
+
+    name: str
+    size: int
+    default: Any
+    lo: float
+    hi: float
+    doc: str
+
+
+class Interaction(NamedTuple):
+    """What a material sees at a batch of hits (every leaf ``(B,)``).
+
+    ``srf`` is the :class:`jaxrt.shading.Surface`; ``d`` the incoming unit
+    direction; ``model`` the static shading model; ``refraction`` the
+    :class:`Refraction` when the scene has a refractive kind, else ``None``;
+    ``scene`` the scene (for emitters that show the light's power).
+    """
+
+    srf: Any
+    d: V3
+    model: str
+    refraction: Refraction | None
+    scene: Any
+
+    def param(self, name: str):
+        """Parameter ``name`` of each hit's material (see :meth:`jaxrt.shading.Surface.param`)."""
+        return self.srf.param(name)
+
+
+class Lobes(NamedTuple):
+    """A material's answer to a Whitted integrator; ``None`` means zero (no code traced).
+
+    ``local``: weight of the local colour (direct light and ambient on the
+    diffuse albedo); ``reflect``, ``refract``: weights of the two delta
+    children; ``emitted``: a colour that replaces the shaded one (a light's
+    surface).
+    """
+
+    local: Array | None = None
+    reflect: Array | None = None
+    refract: Array | None = None
+    emitted: V3 | None = None
+
+
+class BSDFSample(NamedTuple):
+    """A sampled direction ``wi`` with ``weight = f cos / pdf`` (``f`` for delta lobes), its ``pdf``
+    (0 for a delta lobe) and whether it is a delta (specular) lobe."""
+
+    direction: V3
+    weight: V3
+    pdf: Array
+    delta: Array
+
+
+class Material:
+    """The interface every kind answers (class attributes are static facts)."""
+
+    #: Kind name used in scenes (``make_material(kind=...)``) and scene files.
+    name: ClassVar[str]
+    #: The parameters this kind reads.
+    params: ClassVar[tuple[Param, ...]] = ()
+    #: Spawns secondary rays in a Whitted integrator (mirror, glass): a scene
+    #: with none compiles no bounce loop.
+    continues: ClassVar[bool] = False
+    #: Needs the refraction geometry (:class:`Refraction`).
+    refracts: ClassVar[bool] = False
+
+    def lobes(self, it: Interaction) -> Lobes:
+        raise NotImplementedError
+
+    def sample(self, it: Interaction, u1: Array, u2: Array) -> BSDFSample:
+        raise NotImplementedError
+
+    def eval(self, it: Interaction, wi: V3) -> V3:
+        raise NotImplementedError
+
+    def pdf(self, it: Interaction, wi: V3) -> Array:
+        raise NotImplementedError
+
+
+from .diffuse import Diffuse, diffuse_colour  # noqa: E402
+from .emitter import Emitter  # noqa: E402
+from .glass import Glass, GlassFresnel  # noqa: E402
+from .mirror import Mirror  # noqa: E402
+from .semi_specular import SemiSpecular  # noqa: E402
+
+#: Every material kind by name, in the report's order.
+REGISTRY: dict[str, Material] = {m.name: m for m in (
+    Diffuse(), Mirror(), Glass(), GlassFresnel(), SemiSpecular(), Emitter(),
+)}
+
+#: The kind names (``make_material(kind=...)``).
+KINDS = tuple(REGISTRY)
+
+
+def get(kind: str) -> Material:
+    """The registered material ``kind``."""
+    return REGISTRY[kind]
+
+
+def columns() -> dict[str, tuple[int, int]]:
+    """Every parameter of every registered kind: ``name -> (first column, size)`` in the table."""
+    out: dict[str, tuple[int, int]] = {}
+    at = 0
+    for m in REGISTRY.values():
+        for p in m.params:
+            if p.name not in out:
+                out[p.name] = (at, p.size)
+                at += p.size
+    return out
+
+
+def params() -> dict[str, Param]:
+    """Every parameter by name (the first kind to declare a name defines it)."""
+    out: dict[str, Param] = {}
+    for m in REGISTRY.values():
+        for p in m.params:
+            out.setdefault(p.name, p)
+    return out
+
+
+def column(name: str) -> tuple[int, int]:
+    """``(first column, size)`` of parameter ``name`` in the material table."""
+    return columns()[name]

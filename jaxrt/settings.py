@@ -1,0 +1,119 @@
+"""Static render settings: every field changes the compiled program.
+
+``Settings`` is hashable and static under ``jax.jit``: image-independent
+choices (integrator, intersector, shading model, bounce limits, sampling,
+anti-aliasing). Numbers that only change values (light positions, colours,
+the seed) live in the scene pytree or are arguments, and never recompile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from dataclasses import dataclass
+
+from .antialias import AntiAliasing, parse_aa
+from .scene import SceneError
+
+SHADINGS = ("flat", "direct")
+METHODS = ("inverse", "moller-trumbore")
+MODELS = ("report", "physical")
+BRANCHINGS = ("tree", "stochastic")
+MAX_SPP = 1 << 16
+
+
+class SettingsError(SceneError):
+    """Settings that cannot be rendered; the message starts with the field's name."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Static render settings: each field changes the compiled program.
+
+    Attributes:
+      integrator: ``"auto"`` (the report's choice: ``whitted`` when a material
+        continues rays, else ``direct``) or a name from
+        :data:`jaxrt.integrators.REGISTRY` (``jaxrt integrators`` lists them).
+      shading: ``"flat"`` (closest-primitive colour, fig. 2) or ``"direct"``
+        (eq. 4-5).
+      shadows: trace shadow rays (§4.2).
+      method: triangle test, ``"inverse"`` (§1) or ``"moller-trumbore"`` (§6).
+      kernel: the intersector, a name from :data:`jaxrt.accel.REGISTRY`:
+        ``"fast"`` (brute force, fast on XLA:CPU) or ``"plain"`` (vmap of the
+        one-ray reference functions).
+      chunk_size: pixels traced together (rounded down to a multiple of 64, at least 64); bounds peak memory.
+      model: ``"report"`` (the report's formulas, approximations included) or
+        ``"physical"`` (Lambert ``rho / pi``, exact Fresnel).
+      max_bounces: bounces after the camera ray (§7); a path still going
+        after that returns the void colour.
+      min_weight: rays carrying less than this share of a pixel stop (§12.3).
+      branching: ``"tree"`` (``slots`` heaviest branches per pixel, exact
+        while the ray tree fits) or ``"stochastic"`` (one branch drawn by
+        weight, unbiased, ``spp`` paths per pixel).
+      slots, spp: see ``branching``.
+      compact: after the first bounce trace only the live rays, depth by
+        depth, in large batches, for groups of at most this many paths (a
+        bound on the bounce loop's buffers: ``compact * slots`` rays); 0
+        traces every slot of every path at every bounce (the dense reference).
+      early_exit: stop a chunk's bounce loop once all its rays have ended
+        (``False`` runs all ``max_bounces`` iterations, which reverse-mode
+        differentiation needs).
+      aa: anti-aliasing of edge pixels (§9), an :class:`AntiAliasing` or its
+        text form: ``"none"``, ``"uniform"``, ``"jittered:16"``,
+        ``"adaptive:3"`` (``":all"`` appended: every pixel).
+    """
+
+    integrator: str = "auto"
+    shading: str = "direct"
+    shadows: bool = True
+    method: str = "moller-trumbore"
+    kernel: str = "fast"
+    chunk_size: int = 1 << 16
+    model: str = "report"
+    max_bounces: int = 10
+    min_weight: float = 1e-4
+    branching: str = "tree"
+    slots: int = 8
+    spp: int = 1
+    compact: int = 16384
+    early_exit: bool = True
+    aa: AntiAliasing | str = AntiAliasing()
+
+    def __post_init__(self):
+        from .accel import KERNELS
+        from .integrators import NAMES
+
+        object.__setattr__(self, "aa", parse_aa(self.aa))  # one hashable form for the cache key
+        for name, allowed in (
+            ("integrator", NAMES), ("shading", SHADINGS), ("method", METHODS), ("kernel", KERNELS),
+            ("model", MODELS), ("branching", BRANCHINGS),
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in allowed:
+                raise SettingsError(f"{name}: unknown {name} {value!r}; use one of {', '.join(allowed)}")
+        for name in ("shadows", "early_exit"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool,)) and not (hasattr(value, "dtype") and value.dtype == bool):
+                raise SettingsError(f"{name}: {value!r} is not True or False; use {name}=True or {name}=False")
+            object.__setattr__(self, name, bool(value))
+        ints = (
+            ("chunk_size", 1, 1 << 22), ("max_bounces", 0, 1000), ("slots", 1, 256), ("spp", 1, MAX_SPP),
+            ("compact", 0, 1 << 22),
+        )
+        for name, lo, hi in ints:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise SettingsError(f"{name}: {value!r} is not a whole number; use a whole number in {lo}..{hi}")
+            if not lo <= value <= hi:
+                raise SettingsError(f"{name}: {value!r} is out of range; use a whole number in {lo}..{hi}")
+            object.__setattr__(self, name, int(value))  # numpy integers hash and print as ints
+        for name, lo, hi in (("min_weight", 0.0, 1.0),):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not lo <= value <= hi:
+                raise SettingsError(f"{name}: {value!r} is out of range; use a number in [{lo}, {hi}]")
+            object.__setattr__(self, name, float(value))
+
+    def replace(self, **changes) -> "Settings":
+        return dataclasses.replace(self, **changes)
+
+
