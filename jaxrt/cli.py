@@ -121,7 +121,7 @@ def _render(args) -> int:
         pass  # an animation
     else:
         io.image_format(args.out)  # fail before any work
-    io._check_writable(__import__("pathlib").Path(args.out))
+    io.check_writable(args.out)
     from .camera import check_size
     from .scenes import default_size
 

@@ -1,13 +1,20 @@
 """Images out and back in: PNG (sRGB, 8-bit), EXR (linear float32), NPY (linear, exact).
 
 Files are written to a temporary name beside the target and renamed into
-place, so an interrupted write never leaves a corrupt image.
+place, so an interrupted write never leaves a corrupt image. A new file gets
+the mode ``0o666 & ~umask`` (as ``cp`` would give it); a replaced file keeps
+its mode. A target that cannot be written (read-only or immutable file, a
+folder one cannot create files in) is refused before any work by
+:func:`check_writable`, rather than silently replaced by the rename.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -30,59 +37,173 @@ def image_format(path) -> str:
     return suffix
 
 
-def encode_srgb(image) -> np.ndarray:
-    """Linear RGB -> 8-bit sRGB: clip to [0, 1], IEC 61966-2-1 transfer (colour-science), round."""
-    import colour
+def _colour():
+    """colour-science, imported without its warning about a missing matplotlib.
 
-    linear = np.clip(np.nan_to_num(np.asarray(image, np.float64)), 0.0, 1.0)
-    return np.round(colour.cctf_encoding(linear, function="sRGB") * 255.0).astype(np.uint8)
+    ``import colour`` imports ``colour.plotting``, which warns on every run of
+    a base install (no matplotlib) although jaxrt only uses the sRGB transfer
+    functions; exactly that warning is silenced, here and nowhere else.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message='"Matplotlib" related API features are not available')
+        import colour
+    return colour
+
+
+#: Values encoded per step: bounds encode_srgb's float64 temporaries (~32 MiB each).
+_ENCODE_BLOCK = 1 << 22
+
+
+def encode_srgb(image, exposure: float = 0.0) -> np.ndarray:
+    """Linear RGB -> 8-bit sRGB: scale by ``2**exposure``, clip to [0, 1], IEC 61966-2-1
+    transfer (colour-science), round.
+
+    Works through the image in blocks, so a large frame needs its 8-bit output
+    and a few small float64 temporaries, not several float64 copies of itself.
+    """
+    colour = _colour()
+    image = np.asarray(image)
+    out = np.empty(image.shape, np.uint8)
+    src, dst = image.reshape(-1), out.reshape(-1)
+    scale = 2.0 ** float(exposure)
+    for k in range(0, src.size, _ENCODE_BLOCK):
+        linear = np.asarray(src[k : k + _ENCODE_BLOCK], np.float64)
+        if scale != 1.0:
+            linear = linear * scale
+        linear = np.clip(np.nan_to_num(linear), 0.0, 1.0)
+        dst[k : k + _ENCODE_BLOCK] = np.round(colour.cctf_encoding(linear, function="sRGB") * 255.0)
+    return out
 
 
 def decode_srgb(pixels) -> np.ndarray:
     """8-bit sRGB -> linear float32 (the inverse of :func:`encode_srgb` up to quantisation)."""
-    import colour
+    colour = _colour()
 
     return colour.cctf_decoding(np.asarray(pixels, np.float64) / 255.0, function="sRGB").astype(np.float32)
 
 
-def _check_writable(path: Path) -> None:
+def _umask() -> int:
+    """The process umask, read without changing it where Linux tells it (``/proc/self/status``)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, but only the fallback)
+    os.umask(mask)
+    return mask
+
+
+def check_writable(path, field: str = "out") -> None:
+    """Refuse a ``path`` an image cannot be written to, before any work is done.
+
+    Raises :class:`ImageIOError` (its message starts with ``field``) when the
+    folder does not exist or no file can be created in it (``/proc``, a
+    read-only mount), when ``path`` is a folder or not a regular file, or when
+    it is an existing file that cannot be written: read-only (no write bit, as
+    ``cp`` without ``-f`` refuses it, even for root) or immutable/append-only.
+    The rename of an atomic write would otherwise replace such a file.
+    """
+    path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
-        raise ImageIOError(f"out: folder {str(parent)!r} does not exist; create it or choose another path")
+        raise ImageIOError(f"{field}: folder {str(parent)!r} does not exist; create it or choose another path")
     if not os.access(parent, os.W_OK):
-        raise ImageIOError(f"out: folder {str(parent)!r} is not writable; choose another path")
+        raise ImageIOError(f"{field}: folder {str(parent)!r} is not writable; choose another path")
     if path.is_dir():
-        raise ImageIOError(f"out: {str(path)!r} is a folder; give a file name such as {str(path / 'image.png')!r}")
+        raise ImageIOError(
+            f"{field}: {str(path)!r} is a folder; give a file name such as {str(path / 'image.png')!r}"
+        )
+    if os.path.lexists(path):
+        st = os.stat(path) if path.exists() else os.lstat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise ImageIOError(f"{field}: {str(path)!r} exists and is not a regular file; choose another path")
+        if not st.st_mode & 0o222:
+            raise ImageIOError(
+                f"{field}: {str(path)!r} is read-only; make it writable (chmod u+w) or choose another path"
+            )
+        try:  # what an owner without the right, or an immutable (chattr +i) file, refuses; it changes nothing
+            os.close(os.open(path, os.O_WRONLY))
+        except OSError as e:
+            why = "immutable or append-only, see lsattr" if e.errno == errno.EPERM else e.strerror
+            raise ImageIOError(f"{field}: {str(path)!r} cannot be written ({why}); choose another path") from None
+    try:  # what the write will do: create a file beside the target
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise ImageIOError(
+            f"{field}: cannot create files in folder {str(parent)!r} ({e.strerror}); choose another path"
+        ) from None
 
 
-def save_image(path, image) -> Path:
-    """Write ``image (H, W, 3)`` linear float to ``path``; the suffix picks the format."""
+def _write_atomic(path: Path, suffix: str, write) -> Path:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it into place.
+
+    The result has ``path``'s old mode when it replaces a file, else
+    ``0o666 & ~umask`` (``mkstemp`` alone would leave 0600).
+    """
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=parent)
+    except OSError as e:
+        raise ImageIOError(f"out: cannot create files in folder {str(parent)!r} ({e.strerror}); "
+                           "choose another path") from None
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        raise ImageIOError(f"out: writing {str(path)!r} failed ({e.strerror or e}); "
+                           "free some space or choose another path") from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_image(path, image, *, exposure: float = 0.0) -> Path:
+    """Write ``image (H, W, 3)`` linear float to ``path``; the suffix picks the format.
+
+    ``exposure`` (stops) scales a PNG by ``2**exposure`` before sRGB encoding;
+    EXR and NPY always hold the linear values as rendered.
+    """
     path = Path(path)
     fmt = image_format(path)
-    _check_writable(path)
+    check_writable(path)
     image = np.asarray(image, np.float32)
     if image.ndim != 3 or image.shape[2] != 3:
         raise ImageIOError(f"image: expected shape (H, W, 3), got {image.shape}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=fmt, dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
+
+    def write(tmp):
         if fmt == ".npy":
             np.save(tmp, image)
         elif fmt == ".png":
             import imageio.v3 as iio
 
-            iio.imwrite(tmp, encode_srgb(image), extension=".png")
+            iio.imwrite(tmp, encode_srgb(image, exposure), extension=".png")
         else:
-            import OpenEXR
+            write_exr(tmp, {"RGB": image})
 
-            header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-            with OpenEXR.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
-                f.write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return _write_atomic(path, fmt, write)
+
+
+def write_exr(path, channels: dict) -> None:
+    """Write an OpenEXR file (ZIP, scanlines) of named float32 layers, each ``(H, W)`` or ``(H, W, C)``."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    layers = {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()}
+    with OpenEXR.File(header, layers) as f:
+        f.write(str(path))
 
 
 def frame_paths(path, n: int) -> list[Path]:
@@ -92,23 +213,20 @@ def frame_paths(path, n: int) -> list[Path]:
     return [path.with_name(f"{path.stem}_{k:0{digits}d}{path.suffix}") for k in range(n)]
 
 
-def save_animation(path, frames, fps: float = 12.0) -> Path:
+def save_animation(path, frames, fps: float = 12.0, *, exposure: float = 0.0) -> Path:
     """Write linear frames ``(F, H, W, 3)`` as an animated GIF (sRGB, 8-bit), atomically."""
     import imageio.v3 as iio
 
     path = Path(path)
     if path.suffix.lower() != ".gif":
         raise ImageIOError(f"out: an animation needs a .gif name, got {str(path)!r}")
-    _check_writable(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".gif", dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
-        iio.imwrite(tmp, np.stack([encode_srgb(f) for f in frames]), extension=".gif", duration=1000 / fps, loop=0)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    check_writable(path)
+
+    def write(tmp):
+        pixels = np.stack([encode_srgb(f, exposure) for f in frames])
+        iio.imwrite(tmp, pixels, extension=".gif", duration=1000 / fps, loop=0)
+
+    return _write_atomic(path, ".gif", write)
 
 
 def load_image(path) -> np.ndarray:
