@@ -196,6 +196,35 @@ def save_image(path, image, *, exposure: float = 0.0) -> Path:
     return _write_atomic(path, fmt, write)
 
 
+def save_layers(path, layers: dict) -> Path:
+    """Write named float32 layers, each ``(H, W)`` or ``(H, W, 3)``, to one EXR file, atomically.
+
+    ``"RGB"`` is the image (what :func:`load_image` reads back); another
+    3-channel layer ``name`` is stored as channels ``name.R``, ``name.G``,
+    ``name.B`` (x, y, z for normals and positions); read them with
+    :func:`load_layers`.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".exr":
+        raise ImageIOError(f"out: layers need an .exr name, got {str(path)!r}")
+    check_writable(path)
+    shapes = {np.shape(v)[:2] for v in layers.values()}
+    if len(shapes) != 1:
+        raise ImageIOError(f"layers: one image size for all layers, got {sorted(shapes)}")
+    return _write_atomic(path, ".exr", lambda tmp: write_exr(tmp, layers))
+
+
+def load_layers(path) -> dict[str, np.ndarray]:
+    """Every layer of an EXR file as float32 arrays (``(H, W)`` or ``(H, W, C)``), by name."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise ImageIOError(f"{str(path)!r} does not exist")
+    with OpenEXR.File(str(path)) as f:
+        return {k: np.asarray(v.pixels, np.float32) for k, v in f.channels().items()}
+
+
 def write_exr(path, channels: dict) -> None:
     """Write an OpenEXR file (ZIP, scanlines) of named float32 layers, each ``(H, W)`` or ``(H, W, C)``."""
     import OpenEXR
