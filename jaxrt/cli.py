@@ -1,19 +1,27 @@
 """The ``jaxrt`` command.
 
     jaxrt scenes
-    jaxrt render --scene NAME --width W --height H --out FILE
+    jaxrt --version
+    jaxrt render --scene NAME --width W --height H -o FILE
                  [--method inverse|moller-trumbore] [--seed N]
-                 [--aa none|uniform|jittered:N|adaptive:D]
+                 [--aa none|uniform|jittered:N|adaptive:D] [--exposure STOPS]
+                 [--aov depth,normal,albedo,position]
 
 Bad arguments give one line naming the problem and the fix, exit status 2,
-and no traceback. Flag names are stable: scripts and course material use them.
+and no traceback, before any rendering work (``docs/reliability.md`` lists
+them). A flag that would have no effect on the image is named in a one-line
+``jaxrt: warning:`` on stderr. Flag names are stable: scripts and course
+material use them.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import time
+from pathlib import Path
 
 
 class _UsageError(Exception):
@@ -72,8 +80,35 @@ def _aa_spec(text):
         raise argparse.ArgumentTypeError(str(e).removeprefix("aa: ")) from None
 
 
+def _stops(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number of stops, got {text!r}") from None
+        if not math.isfinite(value) or abs(value) > MAX_EXPOSURE:
+            raise argparse.ArgumentTypeError(
+                f"{name} must be between -{MAX_EXPOSURE} and {MAX_EXPOSURE} stops, got {text}")
+        return value
+
+    return parse
+
+
+def _aov_list(text):
+    from .aov import AOVS
+
+    names = tuple(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
+    unknown = [n for n in names if n not in AOVS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown output {(unknown[0] if unknown else text)!r}; "
+            f"give a comma-separated list of {', '.join(AOVS)}")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxrt", description="A functional raytracer in JAX.")
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     sub.add_parser("scenes", help="list the preset scenes")
     r = sub.add_parser("render", help="render a preset scene to an image file")
@@ -82,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pixels (default: the scene's own, 500 for most)")
     r.add_argument("--height", type=_positive_int("--height"), default=None,
                    help="pixels (default: the scene's own, 500 for most)")
-    r.add_argument("--out", required=True, help="output file: .png (sRGB 8-bit), .exr or .npy (linear float32)")
+    r.add_argument("-o", "--out", required=True,
+                   help="output file: .png (sRGB 8-bit), .exr or .npy (linear float32); never replaced by a "
+                        "partial frame (Ctrl-C writes NAME.partial.SUFFIX beside it)")
     r.add_argument("--method", choices=("inverse", "moller-trumbore"), default=None,
                    help="triangle test: report §1 matrix inverse or §6 Möller-Trumbore (default)")
     r.add_argument("--kernel", choices=("plain", "fast"), default=None, help="intersection kernel")
@@ -93,8 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop rays carrying less than this share of a pixel (default 1e-4)")
     r.add_argument("--branching", choices=("tree", "stochastic"), default=None,
                    help="glass ray tree: keep the heaviest --slots branches, or follow one at random")
-    r.add_argument("--slots", type=_positive_int("--slots"), default=None, help="ray slots per pixel (tree)")
-    r.add_argument("--spp", type=_positive_int("--spp"), default=None, help="paths per pixel (stochastic)")
+    r.add_argument("--slots", type=_positive_int("--slots"), default=None, help="ray slots per pixel (tree branching; only glass_fresnel scenes split rays)")
+    r.add_argument("--spp", type=_positive_int("--spp"), default=None, help="paths per pixel (stochastic branching; only glass_fresnel scenes split rays)")
     r.add_argument("--model", choices=("report", "physical"), default=None,
                    help="the report's formulas, or Lambert and exact Fresnel")
     r.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
@@ -103,9 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="anti-alias edge pixels (report §9): 8 border rays, N jittered rays, or adaptive "
                         "subdivision to depth D; append :all for every pixel; default from the scene")
     r.add_argument("--devices", type=_positive_int("--devices"), default=None,
-                   help="split the frame over N devices (on the CPU: N host devices); same image for any N")
-    r.add_argument("--tile-size", type=_positive_int("--tile-size"), default=1 << 18,
-                   help="pixels per tile (progress and Ctrl-C work tile by tile)")
+                   help="split the frame over N devices (on the CPU: N host devices, at most one per core); "
+                        "same image for any N; not with --frames")
+    r.add_argument("--tile-size", type=_positive_int("--tile-size"), default=None,
+                   help=f"pixels per tile (progress and Ctrl-C work tile by tile); default {DEFAULT_TILE}")
+    r.add_argument("--exposure", type=_stops("--exposure"), default=0.0, metavar="STOPS",
+                   help="PNG and GIF only: multiply the linear image by 2**STOPS before sRGB encoding; "
+                        ".exr and .npy always keep the rendered linear values")
+    r.add_argument("--aov", type=_aov_list, default=None, metavar="depth,normal,albedo,position",
+                   help="also write auxiliary outputs of the camera rays (float32): layers of the same "
+                        "file for .exr, else NAME.depth.exr etc. beside it; depth is inf on a miss")
     r.add_argument("--frames", type=_positive_int("--frames"), default=None,
                    help="render a fly-through of N frames (the camera moves as in figs 3-6): "
                         "numbered files, or one animated .gif")
@@ -114,41 +158,157 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _render(args) -> int:
-    from . import io
+#: ``render_tiles``' default tile size (``--tile-size``).
+DEFAULT_TILE = 1 << 18
+#: ``--exposure`` bound in stops: 2**64 is beyond any HDR image's range.
+MAX_EXPOSURE = 64
+#: Host devices at most, whatever the core count (``--devices``).
+MAX_HOST_DEVICES = 64
+#: Settings fields and the flags that set them (errors from ``Settings`` name the flag).
+SETTINGS_FLAGS = {
+    "method": "--method", "kernel": "--kernel", "max_bounces": "--max-bounces", "min_weight": "--min-weight",
+    "branching": "--branching", "slots": "--slots", "spp": "--spp", "model": "--model", "aa": "--aa",
+}
 
-    if args.frames and args.out.lower().endswith(".gif"):
-        pass  # an animation
-    else:
-        io.image_format(args.out)  # fail before any work
-    io.check_writable(args.out)
+
+def render_tiles(*args, **kwargs):
+    """:func:`jaxrt.render.render_tiles`, imported on first use (the CLI parses and
+    checks its arguments before JAX starts); tests replace this name."""
+    from .render import render_tiles as impl
+
+    return impl(*args, **kwargs)
+
+
+def render_batch(*args, **kwargs):
+    """:func:`jaxrt.parallel.render_batch` (the frames of ``--frames``), imported on first use."""
+    from .parallel import render_batch as impl
+
+    return impl(*args, **kwargs)
+
+
+def warn(message: str) -> None:
+    """One line on stderr: the image is still made, but not as the flags may suggest."""
+    print(f"jaxrt: warning: {message}", file=sys.stderr)
+
+
+def partial_path(out) -> Path:
+    """Where an interrupted frame goes: ``shot.png`` -> ``shot.partial.png`` (same format)."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.partial{out.suffix}")
+
+
+def aov_paths(out, names) -> dict[str, Path]:
+    """Separate files for AOVs beside a non-EXR ``out``: ``shot.png`` -> ``shot.depth.exr``, ..."""
+    out = Path(out)
+    return {n: out.with_name(f"{out.stem}.{n}.exr") for n in names}
+
+
+def host_device_limit() -> int:
+    """Most ``--devices`` allowed: one per core, at most :data:`MAX_HOST_DEVICES`."""
+    return max(1, min(os.cpu_count() or 1, MAX_HOST_DEVICES))
+
+
+def _check_before_work(args) -> None:
+    """Every check that needs no JAX: paths, size, memory, flag combinations."""
+    from . import io
+    from ._memory import check_fits
     from .camera import check_size
     from .scenes import default_size
 
+    animation = bool(args.frames) and args.out.lower().endswith(".gif")
+    fmt = ".gif" if animation else io.image_format(args.out)  # fail before any work
+    if args.frames:
+        if args.devices:
+            raise _UsageError("--devices: --frames renders its frames in vmapped batches on one device; "
+                              "drop --devices, or render single frames with --devices")
+        if args.aov:
+            raise _UsageError("--aov: auxiliary outputs are written for single frames; drop --aov or --frames")
+    if args.devices and args.devices > host_device_limit():
+        cores = os.cpu_count() or 1
+        raise _UsageError(
+            f"--devices: {args.devices} is more than {host_device_limit()} "
+            f"({'this machine has ' + str(cores) + ' cores' if cores <= MAX_HOST_DEVICES else 'the cap'}); "
+            "each host device is a thread pool, so more devices than cores only adds compile time; "
+            f"use --devices {host_device_limit()} or fewer"
+        )
     w0, h0 = default_size(args.scene)
     args.width = w0 if args.width is None else args.width
     args.height = h0 if args.height is None else args.height
     check_size(args.width, args.height)
+    targets = [args.out] if not args.frames or animation else io.frame_paths(args.out, args.frames)
+    if args.aov and fmt != ".exr":
+        targets += list(aov_paths(args.out, args.aov).values())
+    for target in targets:
+        io.check_writable(target)
+    channels = sum(1 if n == "depth" else 3 for n in args.aov or ())
+    check_fits(args.width, args.height, fmt=fmt, frames=args.frames or 1, channels=channels)
 
+
+def _settings(args, preset):
+    """The preset's settings with the flags' changes; a bad value is named by its flag."""
+    from .scene import SceneError
+
+    changes = {k: getattr(args, k) for k in SETTINGS_FLAGS if getattr(args, k) is not None}
+    try:
+        return preset.settings.replace(**changes)
+    except SceneError as e:
+        message = str(e)
+        for name in changes:
+            if message.startswith(f"{name}:"):
+                raise _UsageError(SETTINGS_FLAGS[name] + message[len(name):]) from None
+        raise
+
+
+def ignored_flags(args, preset, settings) -> list[str]:
+    """Warnings for flags given that cannot change this render (see ``docs/reliability.md``)."""
+    kinds = preset.scene.materials
+    given = lambda *names: [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is not None]  # noqa: E731
+    out = []
+    if not kinds.has("mirror", "glass", "glass_fresnel", "semi_specular"):
+        flags = given("max_bounces", "min_weight", "branching", "slots", "spp")
+        if flags:
+            out.append(f"{', '.join(flags)} {'has' if len(flags) == 1 else 'have'} no effect: scene "
+                       f"{preset.name!r} has no mirror or glass, so no ray bounces")
+    elif not kinds.has("glass_fresnel"):
+        flags = given("branching", "slots", "spp")
+        if flags:
+            out.append(f"{', '.join(flags)} {'has' if len(flags) == 1 else 'have'} no effect: scene "
+                       f"{preset.name!r} has no glass_fresnel material, the only one whose rays split")
+    elif settings.branching == "tree" and args.spp is not None:
+        how = "the scene's setting" if args.branching is None else "--branching tree"
+        out.append(f"--spp {args.spp} has no effect with tree branching ({how}: every branch, no sampling); "
+                   "add --branching stochastic to average random paths")
+    elif settings.branching == "stochastic" and args.slots is not None:
+        out.append(f"--slots {args.slots} has no effect with stochastic branching (one path per sample); "
+                   "use --spp for more paths")
+    if args.exposure and args.out.lower().endswith((".exr", ".npy")) and not args.frames:
+        out.append(f"--exposure has no effect on {Path(args.out).suffix}: it keeps the rendered linear "
+                   "values; write a .png for an exposed picture")
+    if args.frames and args.tile_size is not None:
+        out.append("--tile-size has no effect with --frames (frames are rendered in whole batches)")
+    return out
+
+
+def _render(args) -> int:
+    from . import io
+
+    _check_before_work(args)
     if args.devices:
         _request_host_devices(args.devices)
     from ._cache import enable_compilation_cache
 
     if not args.no_cache:
         enable_compilation_cache()
-    from .render import render_tiles
+    from .render import RenderInterrupted
     from .scenes import get_preset
 
     preset = get_preset(args.scene, args.width, args.height)
     if args.lights:
         preset = _with_lights(preset, args.lights)
-    settings = preset.settings
-    names = ("method", "kernel", "max_bounces", "min_weight", "branching", "slots", "spp", "model", "aa")
-    changes = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
-    settings = settings.replace(**changes)
+    settings = _settings(args, preset)
+    for message in ignored_flags(args, preset, settings):
+        warn(message)
     import jax
-
-    from .render import RenderInterrupted
 
     if args.frames:
         return _render_frames(args, preset, settings)
@@ -161,23 +321,46 @@ def _render(args) -> int:
     try:
         image = render_tiles(
             preset.scene, preset.camera, settings, progress=False if args.no_progress else None,
-            seed=args.seed, devices=devices, tile_size=args.tile_size,
+            seed=args.seed, devices=devices, tile_size=args.tile_size or DEFAULT_TILE,
         )
     except RenderInterrupted as stop:
-        image = stop.image.copy()
-        image[~stop.done] = UNFINISHED
-        path = io.save_image(args.out, image)
-        if stop.done.all():
-            print(f"jaxrt: interrupted during anti-aliasing: {int(stop.unsmoothed.sum())} edge pixels keep "
-                  f"their one-ray colour -> {path}", file=sys.stderr)
-        else:
-            print(f"jaxrt: interrupted: {int(stop.done.sum())} of {stop.done.size} pixels rendered, "
-                  f"the rest are magenta -> {path}", file=sys.stderr)
-        return 130
+        return _save_partial(args, stop)
     seconds = time.perf_counter() - start
-    path = io.save_image(args.out, image)
-    print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}", file=sys.stderr)
+    aovs = {}
+    if args.aov:
+        from .aov import render_aovs
+
+        aovs = render_aovs(preset.scene, preset.camera, args.aov)
+    if aovs and io.image_format(args.out) == ".exr":
+        path = io.save_layers(args.out, {"RGB": image, **aovs})
+        extra = f" (layers {', '.join(aovs)})"
+    else:
+        path = io.save_image(args.out, image, exposure=args.exposure)
+        written = [io.save_layers(p, {n: aovs[n]}) for n, p in aov_paths(args.out, aovs).items()]
+        extra = f" and {', '.join(map(str, written))}" if written else ""
+    print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}{extra}", file=sys.stderr)
     return 0
+
+
+def _save_partial(args, stop) -> int:
+    """Ctrl-C: the finished part goes beside ``--out``, which is left as it was."""
+    from . import io
+
+    image = stop.image if stop.image.flags.writeable else stop.image.copy()  # no copy of a 12 GiB frame
+    image[~stop.done] = UNFINISHED
+    out = Path(args.out)
+    kept = f"; {str(out)!r} is unchanged" if out.exists() else ""
+    if stop.done.all():
+        what = f" during anti-aliasing: {int(stop.unsmoothed.sum())} edge pixels keep their one-ray colour"
+    else:
+        what = f": {int(stop.done.sum())} of {stop.done.size} pixels rendered, the rest are magenta"
+    try:
+        path = io.save_image(partial_path(out), image, exposure=args.exposure)
+    except io.ImageIOError as e:
+        print(f"jaxrt: interrupted{what}; the partial frame was not saved: {e}", file=sys.stderr)
+        return 130
+    print(f"jaxrt: interrupted{what} -> {path} (a partial frame{kept})", file=sys.stderr)
+    return 130
 
 
 def _with_lights(preset, spec: str):
@@ -185,7 +368,12 @@ def _with_lights(preset, spec: str):
 
     from .lights import parse_grid, with_grid
 
-    nx, ny, jittered = parse_grid(spec)
+    from .scene import SceneError
+
+    try:
+        nx, ny, jittered = parse_grid(spec)
+    except SceneError as e:
+        raise _UsageError("--" + str(e)) from None  # "lights: ..." -> "--lights: ..."
     if preset.scene.area_light is None:
         raise _UsageError(
             f"--lights: scene {preset.name!r} has a point light, not an area light; "
@@ -212,10 +400,11 @@ def _render_frames(args, preset, settings) -> int:
     from tqdm.auto import tqdm
 
     from . import io
-    from .parallel import render_batch, stack_cameras
+    from ._memory import FRAME_BATCH_PIXELS
+    from .parallel import stack_cameras
 
     cameras = fly_through(preset.camera, args.frames)
-    batch = max(1, min(len(cameras), (1 << 20) // (args.width * args.height)))  # ~1M pixels per call
+    batch = max(1, min(len(cameras), FRAME_BATCH_PIXELS // (args.width * args.height)))  # ~1M pixels a call
     frames = []
     start = time.perf_counter()
     with tqdm(total=len(cameras), unit="frame", disable=args.no_progress, desc="frames") as bar:
@@ -227,9 +416,10 @@ def _render_frames(args, preset, settings) -> int:
             bar.update(min(batch, len(cameras) - k))
     seconds = time.perf_counter() - start
     if args.out.lower().endswith(".gif"):
-        written = [io.save_animation(args.out, frames)]
+        written = [io.save_animation(args.out, frames, exposure=args.exposure)]
     else:
-        written = [io.save_image(p, f) for p, f in zip(io.frame_paths(args.out, len(frames)), frames)]
+        paths = io.frame_paths(args.out, len(frames))
+        written = [io.save_image(p, f, exposure=args.exposure) for p, f in zip(paths, frames)]
     print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} in {seconds:.2f} s -> "
           f"{written[0]}{' ...' if len(written) > 1 else ''}", file=sys.stderr)
     return 0
@@ -248,6 +438,41 @@ def _request_host_devices(n: int) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def version() -> str:
+    """jaxrt's version: the installed distribution's, else ``jaxrt.__version__``, else pyproject.toml's."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("jaxrt")
+    except metadata.PackageNotFoundError:
+        pass
+    import jaxrt
+
+    if getattr(jaxrt, "__version__", None):
+        return jaxrt.__version__
+    try:  # a source tree on sys.path, not installed
+        import tomllib
+
+        with open(Path(__file__).resolve().parent.parent / "pyproject.toml", "rb") as f:
+            return tomllib.load(f)["project"]["version"]
+    except (OSError, KeyError, ValueError):
+        return "unknown"
+
+
+def version_line() -> str:
+    """``jaxrt 0.1.0 (jax 0.10.2, jaxlib 0.10.2, Python 3.11.7)``: what a bug report needs, without starting JAX."""
+    from importlib import metadata
+    import platform
+
+    def of(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return f"jaxrt {version()} (jax {of('jax')}, jaxlib {of('jaxlib')}, Python {platform.python_version()})"
+
+
 def main(argv=None) -> int:
     from .io import ImageIOError
     from .scene import SceneError
@@ -255,6 +480,9 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        if args.version:
+            print(version_line())
+            return 0
         if args.command == "scenes":
             from .scenes import PRESETS
 

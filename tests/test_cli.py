@@ -1,14 +1,20 @@
 """The jaxrt command: every format written and read back; each bad argument its error."""
 
+import os
+import shutil
+import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import jaxrt
+from jaxrt import cli
 from jaxrt.cli import main
 from jaxrt.io import load_image
+from jaxrt.render import RenderInterrupted
 
 SIZE = ["--width", "12", "--height", "10"]
 
@@ -65,6 +71,9 @@ def test_method_flag_selects_the_triangle_test(tmp_path, capsys):
         (["--branching", "bfs"], "invalid choice: 'bfs'"),
         (["--spp", "100000000"], "spp: 100000000 is out of range"),
         (["--slots", "0"], "--slots must be at least 1"),
+        (["--exposure", "nan"], "--exposure must be between -64 and 64 stops"),
+        (["--exposure", "bright"], "--exposure must be a number of stops"),
+        (["--aov", "depth,colour"], "argument --aov: unknown output 'colour'; give a comma-separated list"),
     ],
 )
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, args, message):
@@ -91,8 +100,6 @@ def test_unwritable_folder(tmp_path, capsys):
     folder.chmod(0o500)
     try:
         code, _, err = run(capsys, "render", *SIZE, "--out", str(folder / "x.png"))
-        import os
-
         if os.geteuid() == 0:  # root writes anywhere; the check then rightly passes
             assert code == 0
         else:
@@ -127,3 +134,254 @@ def test_frames_write_a_numbered_sequence_and_an_animation(tmp_path, capsys):
     import imageio.v3 as iio
 
     assert iio.imread(tmp_path / "f.gif", index=None).shape[:3] == (4, 8, 10)
+
+
+# --------------------------------------------------------------------------
+# Issue 21: bad input, faults and everyday use
+# --------------------------------------------------------------------------
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if the command builds the scene or renders: errors must come first."""
+
+    def fail(*args, **kwargs):
+        pytest.fail("the command started work before refusing its arguments")
+
+    monkeypatch.setattr(cli, "render_tiles", fail)
+    monkeypatch.setattr(cli, "render_batch", fail)
+    monkeypatch.setattr(jaxrt.scenes, "get_preset", fail)
+    flags = os.environ.get("XLA_FLAGS")
+    yield
+    assert os.environ.get("XLA_FLAGS") == flags  # no devices requested either
+
+
+@pytest.fixture
+def fake_render(monkeypatch):
+    """Replace the renderer by a constant grey frame (linear 0.25): fast, known values."""
+    calls = []
+
+    def render(scene, camera, settings, **kwargs):
+        calls.append(settings)
+        return np.full((camera.height, camera.width, 3), 0.25, np.float32)
+
+    monkeypatch.setattr(cli, "render_tiles", render)
+    return calls
+
+
+def one_error_line(code, err, message):
+    assert code == 2, err
+    assert err.startswith("jaxrt: error: ") and len(err.strip().splitlines()) == 1, err
+    assert message in err, err
+    assert "Traceback" not in err
+
+
+def warnings_of(err):
+    return [line for line in err.splitlines() if line.startswith("jaxrt: warning: ")]
+
+
+@pytest.mark.parametrize("suffix", [".png", ".exr"])
+def test_ctrl_c_writes_the_partial_frame_beside_out_and_leaves_out_alone(tmp_path, capsys, monkeypatch, suffix):
+    out = tmp_path / f"shot{suffix}"
+    out.write_bytes(b"a good image from yesterday")
+    done = np.zeros((10, 12), bool)
+    done[:4] = True
+
+    def interrupted(scene, camera, settings, **kwargs):
+        raise RenderInterrupted(np.full((10, 12, 3), 0.25, np.float32), done)
+
+    monkeypatch.setattr(cli, "render_tiles", interrupted)
+    code, _, err = run(capsys, "render", *SIZE, "--out", str(out))
+    assert code == 130
+    assert out.read_bytes() == b"a good image from yesterday"
+    partial = tmp_path / f"shot.partial{suffix}"
+    assert f"48 of 120 pixels rendered" in err and str(partial) in err and "is unchanged" in err
+    image = load_image(partial)
+    atol = 0.0045 if suffix == ".png" else 0.0  # PNG: half an 8-bit step in linear terms; EXR exact
+    np.testing.assert_allclose(image[:4], 0.25, atol=atol)
+    np.testing.assert_allclose(image[4:], np.broadcast_to(cli.UNFINISHED, (6, 12, 3)), atol=atol)
+
+
+def test_ctrl_c_during_antialiasing_and_without_an_old_file(tmp_path, capsys, monkeypatch):
+    unsmoothed = np.zeros((10, 12), bool)
+    unsmoothed[3, 3:6] = True
+
+    def interrupted(scene, camera, settings, **kwargs):
+        raise RenderInterrupted(np.full((10, 12, 3), 0.5, np.float32), np.ones((10, 12), bool), unsmoothed)
+
+    monkeypatch.setattr(cli, "render_tiles", interrupted)
+    code, _, err = run(capsys, "render", *SIZE, "-o", str(tmp_path / "a.npy"))
+    assert code == 130 and "3 edge pixels keep their one-ray colour" in err
+    assert not (tmp_path / "a.npy").exists()
+    np.testing.assert_array_equal(np.load(tmp_path / "a.partial.npy"), 0.5)
+
+
+def _immutable(path):
+    if not shutil.which("chattr") or subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode:
+        pytest.skip("chattr +i needs root and a file system with inode flags")
+
+
+@pytest.mark.parametrize("case", ["proc", "missing folder", "read-only file", "immutable file"])
+def test_unwritable_out_is_refused_before_any_work(tmp_path, capsys, no_work, case):
+    target = {"proc": "/proc/x.png", "missing folder": str(tmp_path / "nope" / "x.png")}.get(case)
+    if target is None:
+        path = tmp_path / "x.png"
+        path.write_bytes(b"keep")
+        path.chmod(0o444) if case == "read-only file" else _immutable(path)
+        target = str(path)
+    try:
+        code, _, err = run(capsys, "render", *SIZE, "--out", target)
+        message = {"proc": "cannot create files in folder '/proc'", "missing folder": "does not exist",
+                   "read-only file": "is read-only", "immutable file": "immutable"}[case]
+        one_error_line(code, err, message)
+        if case.endswith("file"):
+            assert Path(target).read_bytes() == b"keep"
+    finally:
+        if case == "immutable file":
+            subprocess.run(["chattr", "-i", target], check=True)
+
+
+def test_numbered_frames_and_aov_files_are_checked_too(tmp_path, capsys, no_work):
+    (tmp_path / "f_0001.png").write_bytes(b"keep")
+    (tmp_path / "f_0001.png").chmod(0o444)
+    code, _, err = run(capsys, "render", *SIZE, "--frames", "3", "--out", str(tmp_path / "f.png"))
+    one_error_line(code, err, "f_0001.png' is read-only")
+    (tmp_path / "s.depth.exr").mkdir()
+    code, _, err = run(capsys, "render", *SIZE, "--aov", "depth", "--out", str(tmp_path / "s.png"))
+    one_error_line(code, err, "s.depth.exr' is a folder")
+
+
+def test_output_file_mode_follows_the_umask(tmp_path, capsys, fake_render):
+    old = os.umask(0o077)
+    try:
+        assert run(capsys, "render", *SIZE, "--out", str(tmp_path / "m.png"))[0] == 0
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "m.png").stat().st_mode) == 0o600  # 0o666 & ~0o077
+    assert run(capsys, "render", *SIZE, "--out", str(tmp_path / "n.png"))[0] == 0
+    assert stat.S_IMODE((tmp_path / "n.png").stat().st_mode) == 0o666 & ~old
+
+
+def test_a_frame_larger_than_memory_is_refused_with_the_estimate(tmp_path, capsys, monkeypatch, no_work):
+    from jaxrt import _memory
+
+    monkeypatch.setattr(_memory, "available_bytes", lambda: 50 * 2**20)
+    code, _, err = run(capsys, "render", "--width", "2000", "--height", "2000", "--out", str(tmp_path / "x.png"))
+    # 4e6 pixels x (12 float32 image + 1 done mask + 7 PNG encoding) bytes = 76 MiB
+    one_error_line(code, err, "--width/--height: a 2000x2000 frame needs about 76 MiB of host memory")
+    assert "but 50 MiB is available; use a smaller --width/--height" in err
+    w, h = map(int, err.split("(about ")[1].split()[0].split("x"))
+    # The suggestion fits, with a margin (each side 0.9 of the largest that fits: 0.81 of the memory).
+    assert 0.8 * 50 * 2**20 <= _memory.estimate_frame_bytes(w, h) <= 50 * 2**20
+
+
+def test_frame_memory_estimate():
+    from jaxrt._memory import available_bytes, check_fits, estimate_frame_bytes
+
+    n = 100 * 50
+    assert estimate_frame_bytes(100, 50) == n * (12 + 1 + 7)  # float32 image, done mask, 8-bit + Pillow copy
+    assert estimate_frame_bytes(100, 50, fmt=".npy") == n * 13
+    assert estimate_frame_bytes(100, 50, fmt=".exr", channels=4) == n * (12 + 1 + 12 + 2 * 4 * 4)
+    # 3 frames in one batch: all kept, the batch twice in flight, three GIF frames encoded.
+    assert estimate_frame_bytes(100, 50, fmt=".gif", frames=3) == n * (3 * 12 + 2 * 3 * 12 + 3 * 7)
+    assert estimate_frame_bytes(32768, 32768) > 12 * 2**30  # the largest size: the image alone is 12 GiB
+    meminfo = dict(line.split(":", 1) for line in open("/proc/meminfo"))
+    total = int(meminfo["MemTotal"].split()[0]) * 1024
+    assert 0 < available_bytes() <= total
+    assert check_fits(64, 64) == estimate_frame_bytes(64, 64)
+
+
+def test_too_many_devices_are_refused_before_jax_starts(tmp_path, capsys, monkeypatch, no_work):
+    monkeypatch.setattr(cli.os, "cpu_count", lambda: 2)
+    code, _, err = run(capsys, "render", *SIZE, "--devices", "3", "--out", str(tmp_path / "x.png"))
+    one_error_line(code, err, "--devices: 3 is more than 2 (this machine has 2 cores)")
+    assert "thread pool" in err and "use --devices 2 or fewer" in err
+    monkeypatch.setattr(cli.os, "cpu_count", lambda: 512)
+    code, _, err = run(capsys, "render", *SIZE, "--devices", "65", "--out", str(tmp_path / "x.png"))
+    one_error_line(code, err, "--devices: 65 is more than 64 (the cap)")
+
+
+def test_devices_with_frames_is_refused(tmp_path, capsys, no_work):
+    code, _, err = run(capsys, "render", *SIZE, "--devices", "2", "--frames", "3", "--out", str(tmp_path / "f.png"))
+    one_error_line(code, err, "--devices: --frames renders its frames in vmapped batches on one device")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--max-bounces", "5000"], "--max-bounces: 5000 is out of range"),
+        (["--spp", "100000000"], "--spp: 100000000 is out of range"),
+        (["--slots", "1000"], "--slots: 1000 is out of range"),
+        (["--lights", "jittered:4"], "--lights: 'jittered:4' is not a light grid"),
+    ],
+)
+def test_settings_errors_name_the_flag(tmp_path, capsys, fake_render, args, message):
+    code, _, err = run(capsys, "render", "--scene", "fig29", *SIZE, "--out", str(tmp_path / "x.png"), *args)
+    one_error_line(code, err, message)
+    assert err.startswith(f"jaxrt: error: {message}")  # the flag first, not the Python field name
+    assert not fake_render
+
+
+@pytest.mark.parametrize(
+    "scene, args, warning",
+    [
+        ("fig29", ["--spp", "4"], "--spp 4 has no effect with tree branching (the scene's setting"),
+        ("fig29", ["--branching", "stochastic", "--slots", "4"], "--slots 4 has no effect with stochastic branching"),
+        ("fig17", ["--spp", "4"], "--spp has no effect: scene 'fig17' has no glass_fresnel material"),
+        ("cornell", ["--max-bounces", "3", "--spp", "2"], "--max-bounces, --spp have no effect: scene 'cornell' "
+                                                          "has no mirror or glass"),
+        ("cornell", ["--exposure", "1", "--out", "EXR"], "--exposure has no effect on .exr"),
+    ],
+)
+def test_flags_that_cannot_change_the_image_are_named_in_a_warning(tmp_path, capsys, fake_render, scene, args,
+                                                                   warning):
+    args = [str(tmp_path / "x.exr") if a == "EXR" else a for a in args]
+    code, _, err = run(capsys, "render", "--scene", scene, *SIZE, "--out", str(tmp_path / "x.png"), *args)
+    assert code == 0, err
+    assert len(warnings_of(err)) == 1 and warning in warnings_of(err)[0], err
+    assert len(fake_render) == 1  # rendered all the same
+
+
+def test_flags_that_matter_give_no_warning(tmp_path, capsys, fake_render):
+    base = ["render", "--scene", "fig29", *SIZE, "--out", str(tmp_path / "x.png")]
+    assert run(capsys, *base, "--branching", "stochastic", "--spp", "4")[0] == 0
+    assert run(capsys, *base, "--slots", "4", "--max-bounces", "3")[0] == 0
+    assert warnings_of(capsys.readouterr().err) == []
+    assert [(s.branching, s.spp, s.slots, s.max_bounces) for s in fake_render] == [
+        ("stochastic", 4, 8, 20), ("tree", 1, 4, 3)]
+
+
+def test_version(capsys):
+    from importlib import metadata
+
+    code, out, _ = run(capsys, "--version")
+    assert code == 0
+    assert out.startswith(f"jaxrt {metadata.version('jaxrt')} (jax {metadata.version('jax')}")
+    assert cli.version() == "0.1.0"
+
+
+def test_short_out_flag_and_png_exposure(tmp_path, capsys, fake_render):
+    assert run(capsys, "render", *SIZE, "-o", str(tmp_path / "a.png"))[0] == 0
+    assert run(capsys, "render", *SIZE, "-o", str(tmp_path / "b.png"), "--exposure", "1")[0] == 0
+    assert run(capsys, "render", *SIZE, "-o", str(tmp_path / "c.exr"), "--exposure", "1")[0] == 0
+    # Half an 8-bit step is at most 0.0045 in linear terms; the EXR keeps the linear 0.25 exactly.
+    np.testing.assert_allclose(load_image(tmp_path / "a.png"), 0.25, atol=0.0045)
+    np.testing.assert_allclose(load_image(tmp_path / "b.png"), 0.5, atol=0.0045)
+    np.testing.assert_array_equal(load_image(tmp_path / "c.exr"), 0.25)
+
+
+def test_aovs_as_exr_layers_and_as_files_beside_a_png(tmp_path, capsys):
+    from jaxrt.aov import render_aovs
+    from jaxrt.io import load_layers
+
+    base = ["render", "--scene", "cornell", "--width", "16", "--height", "12", "--no-progress"]
+    assert run(capsys, *base, "--aov", "depth,normal", "-o", str(tmp_path / "a.exr"))[0] == 0
+    layers = load_layers(tmp_path / "a.exr")
+    assert sorted(layers) == ["RGB", "depth", "normal"]
+    p = jaxrt.get_preset("cornell", 16, 12)
+    want = render_aovs(p.scene, p.camera, ("depth", "normal"))
+    np.testing.assert_array_equal(layers["depth"], want["depth"])
+    np.testing.assert_array_equal(layers["normal"], want["normal"])
+    np.testing.assert_array_equal(layers["RGB"], load_image(tmp_path / "a.exr"))
+    assert run(capsys, *base, "--aov", "albedo", "-o", str(tmp_path / "b.png"))[0] == 0
+    np.testing.assert_array_equal(load_layers(tmp_path / "b.albedo.exr")["albedo"],
+                                  render_aovs(p.scene, p.camera, ("albedo",))["albedo"])
