@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -173,11 +173,50 @@ class Scene:
 # --------------------------------------------------------------------------
 
 
-def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> np.ndarray:
+#: float32's largest finite value: the renderer computes in float32, so a
+#: number that is finite in float64 but not after the cast gives NaN pixels.
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+#: Scene sizes (bounding-box extent, or the largest coordinate) outside this
+#: range in world units get a warning: float32 hits lose their meaning there
+#: (the renderer is tested from 1e-4 to 1e4 units).
+EXTENT_RANGE = (1e-6, 1e7)
+
+
+def _numbers(name: str, value, fix: str) -> np.ndarray:
+    """``value`` as a float64 array, refusing what NumPy would quietly convert:
+    text (``"1.5"``, ``"nan"``, ``"True"``) and booleans."""
+    text = f"{name}: expected numbers, got {value!r}; {fix}"
+    if isinstance(value, (str, bytes)):
+        raise SceneError(text)
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        arr = np.asarray(value)
     except (TypeError, ValueError):
-        raise SceneError(f"{name}: expected numbers, got {value!r}; {fix}") from None
+        raise SceneError(text) from None
+    if arr.dtype.kind == "O":  # mixed Python objects: numbers only
+        if any(isinstance(x, (str, bytes, bool, np.bool_)) for x in arr.reshape(-1)):
+            raise SceneError(text)
+        try:
+            arr = arr.astype(np.float64)
+        except (TypeError, ValueError):
+            raise SceneError(text) from None
+    if arr.dtype.kind not in "iuf":  # booleans, text, complex numbers, dates
+        raise SceneError(text)
+    return arr.astype(np.float64)
+
+
+def _float32_finite(name: str, arr: np.ndarray, fix: str = "rescale the scene", index: bool = True) -> None:
+    """Refuse values that are finite but overflow float32 (``1e39``)."""
+    with np.errstate(over="ignore"):
+        bad = ~np.isfinite(arr.astype(np.float32))
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = f"{name}{list(idx)}" if index and idx else name
+        raise SceneError(f"{where} is {arr[idx]:g}, beyond float32's range (±{FLOAT32_MAX:.3g}) "
+                         f"in which jaxrt renders; {fix}")
+
+
+def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> np.ndarray:
+    arr = _numbers(name, value, fix)
     if arr.ndim != 1 + len(shape_tail) and not (arr.size == 0):
         raise SceneError(
             f"{name}: expected shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}; {fix}"
@@ -192,21 +231,58 @@ def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> 
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise SceneError(f"{name}{list(idx)} is {arr[idx]}; every value must be finite. {fix}")
+    _float32_finite(name, arr)
     return arr
 
 
 def _vec3(name: str, value, *, nonnegative: bool = False) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        arr = _numbers(name, value, "")
+    except SceneError:
         raise SceneError(f"{name}: expected three numbers, got {value!r}") from None
     if arr.shape != (3,):
         raise SceneError(f"{name}: expected three numbers, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise SceneError(f"{name}: {arr.tolist()} is not finite; give three finite numbers")
+    _float32_finite(name, arr, "use values below that", index=False)
     if nonnegative and (arr < 0).any():
         raise SceneError(f"{name}: {arr.tolist()} has a negative component; use values >= 0")
     return arr
+
+
+def _scalar(name: str, value, fix: str) -> float:
+    """One real number (not text, not a boolean), finite in float32."""
+    if isinstance(value, (str, bytes, bool, np.bool_)) or not np.ndim(value) == 0:
+        raise SceneError(f"{name}: expected a number, got {value!r}; {fix}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SceneError(f"{name}: expected a number, got {value!r}; {fix}") from None
+    with np.errstate(over="ignore"):
+        if not np.isfinite(np.float32(v)):
+            raise SceneError(f"{name}: {v:g} is not a finite float32 number; {fix}")
+    return v
+
+
+def _check_extent(tris: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> None:
+    """Warn when float32 cannot resolve the scene: too large, too small, or far from the origin."""
+    pts = np.concatenate([tris.reshape(-1, 3), centers - radii[:, None], centers + radii[:, None]])
+    extent = float(np.max(pts.max(0) - pts.min(0)))
+    reach = float(np.max(np.abs(pts)))
+    lo, hi = EXTENT_RANGE
+    if extent < lo or max(extent, reach) > hi:
+        import warnings
+
+        what = f"coordinates up to {reach:.3g}" if reach > hi and extent <= hi else f"extent {extent:.3g}"
+        warnings.warn(
+            f"scene: {what} world units; float32 hits are meaningless at that scale "
+            f"(keep scenes between {lo:g} and {hi:g} units); rescale the scene, e.g. to about 1 to 1000 units",
+            stacklevel=3,
+        )
+
+
+#: The fields of a material row (:func:`make_material`'s arguments).
+MATERIAL_FIELDS = ("kind", "albedo", "ior", "reflectance", "absorption")
 
 
 def make_material(
@@ -254,20 +330,28 @@ def make_scene(
     kinds = []
     albedo, ior, refl, absorb = [], [], [], []
     for i, m in enumerate(materials):
+        if not isinstance(m, Mapping):
+            raise SceneError(f"materials[{i}]: expected a dict from make_material(), got {m!r}")
+        unknown = sorted(set(m) - set(MATERIAL_FIELDS), key=str)
+        if unknown:  # a misspelt key would otherwise be ignored and its default used
+            raise SceneError(
+                f"materials[{i}]: unknown field {unknown[0]!r}; a material has {', '.join(MATERIAL_FIELDS)}"
+            )
         kind = m.get("kind", "diffuse")
-        if kind not in MATERIAL_KINDS:
+        if not isinstance(kind, str) or kind not in MATERIAL_KINDS:
             raise SceneError(
                 f"materials[{i}].kind: unknown material {kind!r}; use one of {', '.join(MATERIAL_KINDS)}"
             )
         kinds.append(kind)
         a = _vec3(f"materials[{i}].albedo", m.get("albedo", (0.75,) * 3), nonnegative=True)
         albedo.append(a)
-        n = float(m.get("ior", 1.52))
-        if not np.isfinite(n) or n < 1.0:
+        n = _scalar(f"materials[{i}].ior", m.get("ior", 1.52), "use an index of refraction >= 1, e.g. 1.52")
+        if n < 1.0:
             raise SceneError(f"materials[{i}].ior: {n} is not an index of refraction; use a value >= 1")
         ior.append(n)
         for key, lst in (("reflectance", refl), ("absorption", absorb)):
-            v = float(m.get(key, 0.8 if key == "reflectance" else 0.0))
+            v = _scalar(f"materials[{i}].{key}", m.get(key, 0.8 if key == "reflectance" else 0.0),
+                        "use a fraction in [0, 1]")
             if not (0.0 <= v <= 1.0):
                 raise SceneError(f"materials[{i}].{key}: {v} is outside [0, 1]; use a fraction")
             lst.append(v)
@@ -291,13 +375,15 @@ def make_scene(
         "give vertices as (T, 3, 3) finite numbers",
     )
     if len(tris):
-        area2 = np.linalg.norm(np.cross(tris[:, 2] - tris[:, 0], tris[:, 1] - tris[:, 0]), axis=-1)
-        size = np.max(np.abs(tris), axis=(1, 2)) + 1e-30
+        # On the float32 vertices the renderer sees: distinct in float64 is not enough.
+        t32 = tris.astype(np.float32).astype(np.float64)
+        area2 = np.linalg.norm(np.cross(t32[:, 2] - t32[:, 0], t32[:, 1] - t32[:, 0]), axis=-1)
+        size = np.max(np.abs(t32), axis=(1, 2)) + 1e-30
         degenerate = area2 <= 1e-12 * size**2
         if degenerate.any():
             i = int(np.argmax(degenerate))
             raise SceneError(
-                f"triangles[{i}]: degenerate triangle (zero area, vertices {tris[i].tolist()}); "
+                f"triangles[{i}]: degenerate triangle (zero area in float32, vertices {tris[i].tolist()}); "
                 "remove it or move a vertex"
             )
     tri_mat = _ids("triangle_material", triangle_material, len(tris))
@@ -306,15 +392,20 @@ def make_scene(
         "spheres_center", np.zeros((0, 3)) if spheres_center is None else spheres_center, (3,),
         "give centres as (S, 3) finite numbers",
     )
-    radii = np.asarray(np.zeros((0,)) if spheres_radius is None else spheres_radius, np.float64)
+    radii = _numbers("spheres_radius", np.zeros((0,)) if spheres_radius is None else spheres_radius,
+                     "give one radius > 0 per sphere")
     if radii.shape != (len(centers),):
         raise SceneError(f"spheres_radius: expected {len(centers)} radii, got shape {radii.shape}")
-    if len(radii) and not (np.isfinite(radii).all() and (radii > 0).all()):
-        i = int(np.argmax(~(np.isfinite(radii) & (radii > 0))))
-        raise SceneError(f"spheres_radius[{i}] is {radii[i]}; a radius must be a finite number > 0")
+    with np.errstate(over="ignore"):
+        r32 = radii.astype(np.float32)  # what the renderer sees: 1e39 is inf, 1e-50 is 0
+    if len(radii) and not (np.isfinite(r32).all() and (r32 > 0).all()):
+        i = int(np.argmax(~(np.isfinite(r32) & (r32 > 0))))
+        raise SceneError(f"spheres_radius[{i}] is {radii[i]}; a radius must be a finite number > 0, "
+                         f"also in float32 (at most {FLOAT32_MAX:.3g}, not rounding to 0)")
     sph_mat = _ids("spheres_material", spheres_material, len(centers))
     if len(tris) + len(centers) == 0:
         raise SceneError("triangles/spheres: the scene is empty; add at least one primitive")
+    _check_extent(tris, centers, radii)
 
     f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
     i32 = lambda x: jnp.asarray(np.asarray(x, np.int32))  # noqa: E731

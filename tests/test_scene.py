@@ -92,3 +92,69 @@ def test_every_preset_builds_and_renders_finite(tmp_path):
         p = jaxrt.get_preset(name, 6, 6)
         image = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
         assert np.isfinite(image).all() and image.max() > 0, name
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        # Finite in float64, infinite in the float32 the renderer uses: NaN pixels before.
+        (dict(triangles=[[[0, 0, 0], [1e39, 0, 0], [0, 1, 0]]]), r"triangles\[0, 1, 0\] is 1e\+39, beyond float32"),
+        (dict(spheres_center=[[0, 0, -1e39]], spheres_radius=[1.0]), r"spheres_center\[0, 2\] is -1e\+39"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=[1e39]), r"spheres_radius\[0\] is 1e\+39"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=[1e-50]), r"spheres_radius\[0\] is 1e-50.*not rounding to 0"),
+        (dict(materials=[make_material(albedo=(1e39, 0, 0))]), r"materials\[0\].albedo is 1e\+39, beyond float32"),
+        (dict(light_power=(1e39, 1, 1)), r"light_power is 1e\+39, beyond float32"),
+        (dict(light_position=(0, 5e38, 0)), r"light_position is 5e\+38, beyond float32"),
+        (dict(ambient=(0.5, 0.5, 4e38)), r"ambient is 4e\+38, beyond float32"),
+        (dict(materials=[make_material(ior=1e39)]), r"materials\[0\].ior: 1e\+39 is not a finite float32 number"),
+        # Text and booleans are not numbers (float() and np.asarray would take "1.5" and True).
+        (dict(materials=[make_material(ior="abc")]), r"materials\[0\].ior: expected a number, got 'abc'"),
+        (dict(materials=[make_material(ior="1.5")]), r"materials\[0\].ior: expected a number, got '1.5'"),
+        (dict(materials=[make_material(ior=True)]), r"materials\[0\].ior: expected a number, got True"),
+        (dict(materials=[make_material(reflectance="high")]), r"materials\[0\].reflectance: expected a number"),
+        (dict(materials=[make_material(absorption=False)]), r"materials\[0\].absorption: expected a number"),
+        (dict(materials=[make_material(reflectance=[0.5])]), r"materials\[0\].reflectance: expected a number"),
+        (dict(materials=[make_material(albedo=("1", "0", "0"))]), r"materials\[0\].albedo: expected three numbers"),
+        (dict(materials=[make_material(albedo=(True, False, True))]), r"materials\[0\].albedo: expected three"),
+        (dict(light_position="0 0 0"), "light_position: expected three numbers, got '0 0 0'"),
+        (dict(triangles=[[["0", "0", "0"], [1, 0, 0], [0, 1, 0]]]), "triangles: expected numbers"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=["1"]), "spheres_radius: expected numbers"),
+        (dict(spheres_center=[[0, 0, 0]], spheres_radius=[True]), "spheres_radius: expected numbers"),
+        # Material rows: a misspelt key would silently fall back to its default.
+        (dict(materials=[dict(kind="mirror", albdo=(1, 0, 0))]), r"materials\[0\]: unknown field 'albdo'"),
+        (dict(materials=["mirror"]), r"materials\[0\]: expected a dict from make_material\(\)"),
+        (dict(materials=[make_material(["mirror"])]), r"materials\[0\].kind: unknown material \['mirror'\]"),
+        # Distinct in float64, one point in float32.
+        (dict(triangles=[[[1, 1, 1], [1 + 1e-9, 1, 1], [1, 1 + 1e-9, 1]]]), r"triangles\[0\]: degenerate.*float32"),
+    ],
+)
+def test_numbers_are_checked_as_the_float32_the_renderer_sees(kwargs, field):
+    with pytest.raises(SceneError, match=field):
+        scene(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "scale, offset, message",
+    [(1e8, 0.0, "extent 1e\\+08 world units"), (1e-7, 0.0, "extent 1e-07 world units"),
+     (100.0, 3e7, "coordinates up to 3e\\+07 world units")],
+)
+def test_scenes_float32_cannot_resolve_get_a_warning(scale, offset, message):
+    tri = np.asarray(TRI) * scale + offset
+    with pytest.warns(UserWarning, match=f"scene: {message}.*rescale the scene"):
+        scene(triangles=tri)
+    with pytest.warns(UserWarning, match="extent 2e\\+08"):  # spheres count by their bounds
+        scene(triangles=None, spheres_center=[[0.0, 0.0, 0.0]], spheres_radius=[1e8])
+
+
+def test_ordinary_scenes_give_no_warning():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for tri_scale in (1e-4, 1.0, 1e4):  # the range the renderer is tested over
+            scene(triangles=np.asarray(TRI) * tri_scale)
+        jaxrt.cornell_scene(spheres=True)
+        # numbers of every NumPy and Python kind still pass
+        scene(triangles=np.asarray(TRI, np.float32), materials=[make_material(albedo=np.float16([1, 0, 0]),
+                                                                              ior=np.float32(1.3))])
+        scene(triangles=np.asarray(TRI, np.int64), materials=[make_material(albedo=[1, 0, 0], reflectance=1)])
