@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._types import Array
-from .scene import SceneError, _pytree
+from .scene import SceneError, _numbers, _pytree
 from .vec import normalize
 
 #: Largest image side accepted; 2**15 keeps pixel ids inside int32 with room.
@@ -79,6 +80,39 @@ def yaw_matrix(theta) -> Array:
     return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
 
 
+def _traced(*values) -> bool:
+    """Whether any of ``values`` (or their leaves) is a tracer: inside ``jit``/``grad``
+    the numbers are unknown, so validation is left to the concrete call."""
+    return any(isinstance(leaf, jax.core.Tracer) for v in values for leaf in jax.tree.leaves(v))
+
+
+def _real(name: str, value, fix: str) -> float:
+    """One finite real number (not text, not a boolean), or a :class:`SceneError` naming ``name``."""
+    if isinstance(value, (str, bytes, bool, np.bool_)) or np.ndim(value) != 0:
+        raise SceneError(f"{name}: expected a number, got {value!r}; {fix}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SceneError(f"{name}: expected a number, got {value!r}; {fix}") from None
+    if not np.isfinite(v):
+        raise SceneError(f"{name}: {v} is not a finite number; {fix}")
+    return v
+
+
+def _point(name: str, value) -> np.ndarray:
+    try:
+        arr = _numbers(name, value, "")
+    except SceneError:
+        arr = None
+    if arr is None or arr.shape != (3,):
+        raise SceneError(f"{name}: {value!r} is not three finite numbers")
+    with np.errstate(over="ignore"):
+        arr32 = arr.astype(np.float32)
+    if not np.isfinite(arr32).all():
+        raise SceneError(f"{name}: {value!r} is not three finite numbers (in float32)")
+    return arr32
+
+
 def make_camera(
     width: int = 500,
     height: int = 500,
@@ -87,14 +121,21 @@ def make_camera(
     yaw: float = 0.0,
     focal: float | None = None,
 ) -> Camera:
-    """The lab's camera: at ``(0, 0, -3)`` looking along +z, ``f = width``."""
+    """The lab's camera: at ``(0, 0, -3)`` looking along +z, ``f = width``.
+
+    Raises :class:`SceneError` naming the argument for a bad size, a focal
+    length that is not a positive number, a position that is not three finite
+    numbers, or a yaw that is not a finite number of radians (text and
+    booleans are not numbers).
+    """
     width, height = check_size(width, height)
-    f = float(width if focal is None else focal)
-    if not np.isfinite(f) or f <= 0:
-        raise SceneError(f"focal: {focal!r} is not a positive focal length in pixels; omit it for f = width")
-    pos = np.asarray(position, np.float32)
-    if pos.shape != (3,) or not np.isfinite(pos).all():
-        raise SceneError(f"position: {position!r} is not three finite numbers")
+    fix = "omit it for f = width"
+    f = float(width) if focal is None else _real("focal", focal, fix)
+    if f <= 0 or not np.isfinite(np.float32(f)):
+        raise SceneError(f"focal: {focal!r} is not a positive focal length in pixels; {fix}")
+    pos = _point("position", position)
+    if not _traced(yaw):
+        _real("yaw", yaw, "give the turn about the down axis in radians, e.g. yaw=0.3")
     return Camera(
         position=jnp.asarray(pos),
         rotation=yaw_matrix(jnp.float32(yaw)),
@@ -105,7 +146,13 @@ def make_camera(
 
 
 def rotate_yaw(camera: Camera, angle) -> Camera:
-    """Turn the camera by ``angle`` radians about its down axis (positive turns right)."""
+    """Turn the camera by ``angle`` radians about its down axis (positive turns right).
+
+    A concrete ``angle`` must be a finite number (:class:`SceneError` otherwise);
+    a traced one (inside ``jit``) is not checked.
+    """
+    if not _traced(angle):
+        _real("angle", angle, "give the turn in radians, e.g. rotate_yaw(camera, 0.3)")
     return dataclasses.replace(camera, rotation=camera.rotation @ yaw_matrix(jnp.float32(angle)))
 
 
@@ -115,14 +162,48 @@ def move(camera: Camera, right=0.0, down=0.0, forward=0.0) -> Camera:
     return dataclasses.replace(camera, position=camera.position + step)
 
 
+#: ``look_at`` refuses an aim this close to ``up`` (sine of the angle): the
+#: roll comes from ``cross(up, forward)``, whose float32 direction is noise
+#: below about 1e-6; at 1e-5 the camera's right axis is still within 1 %.
+LOOK_AT_MIN_SINE = 1e-5
+
+
 def look_at(camera: Camera, target, up=(0.0, -1.0, 0.0)) -> Camera:
-    """Point the camera at ``target``; ``up`` is -y by the lab's y-down convention."""
+    """Point the camera at ``target``; ``up`` is -y by the lab's y-down convention.
+
+    With concrete inputs, raises :class:`SceneError` naming ``target`` when it
+    is not three finite numbers or sits on the camera (no direction), and
+    ``up`` when it is zero or the aim is along it (the roll is undefined).
+    Traced inputs (inside ``jit`` or ``grad``) are not checked.
+    """
+    if not _traced(camera.position, target, up):
+        _check_aim(np.asarray(camera.position, np.float32), target, up)
     fwd = normalize(jnp.asarray(target, jnp.float32) - camera.position)
     # (right, down, forward) is right-handed (right x down = forward, as for
     # the identity), so right = down x forward with down = -up.
     right = normalize(jnp.cross(-jnp.asarray(up, jnp.float32), fwd))
     down = jnp.cross(fwd, right)
     return dataclasses.replace(camera, rotation=jnp.stack([right, down, fwd], axis=1))
+
+
+def _check_aim(position: np.ndarray, target, up) -> None:
+    t = _point("target", target)
+    u = _point("up", up).astype(np.float64)
+    to = (t - position).astype(np.float64)  # the float32 difference look_at computes
+    scale = max(float(np.abs(position).max()), float(np.abs(t).max()), 1e-30)
+    if np.linalg.norm(to) <= 4 * np.finfo(np.float32).eps * scale:
+        raise SceneError(
+            f"target: {t.tolist()} is the camera position {position.tolist()}, so there is no direction "
+            "to look in; give a target away from the camera"
+        )
+    if not np.linalg.norm(u) > 0:
+        raise SceneError("up: (0, 0, 0) has no direction; give the world's up, e.g. up=(0, -1, 0) (y points down)")
+    sine = np.linalg.norm(np.cross(u, to)) / (np.linalg.norm(u) * np.linalg.norm(to))
+    if sine < LOOK_AT_MIN_SINE:
+        raise SceneError(
+            f"up: the target {t.tolist()} is straight along up {u.tolist()} from the camera, so the roll is "
+            "undefined; give another up vector or move the target off that line"
+        )
 
 
 def primary_rays(camera: Camera, px: Array, py: Array) -> tuple[Array, Array]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -142,3 +143,68 @@ def test_yaw_then_inverse_yaw_returns_the_camera(start, turn, position):
     np.testing.assert_array_equal(f64(back.position), f64(c.position))
     assert (back.width, back.height) == (c.width, c.height)
     np.testing.assert_array_equal(f64(back.focal), f64(c.focal))
+
+
+# --------------------------------------------------------------------------
+# Bad input names the argument and the fix (issue 21)
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(yaw=float("nan")), "yaw: nan is not a finite number"),
+        (dict(yaw=float("inf")), "yaw: inf is not a finite number"),
+        (dict(yaw="0.3"), "yaw: expected a number, got '0.3'"),
+        (dict(yaw=True), "yaw: expected a number, got True"),
+        (dict(yaw=[0.1, 0.2]), r"yaw: expected a number, got \[0.1, 0.2\]"),
+        (dict(focal="500"), "focal: expected a number, got '500'"),
+        (dict(focal=float("nan")), "focal: nan is not a finite number"),
+        (dict(focal=-1.0), "focal: -1.0 is not a positive focal length"),
+        (dict(position=("0", "0", "-3")), "position: .* is not three finite numbers"),
+        (dict(position=(0.0, 0.0, 1e39)), "position: .* is not three finite numbers"),
+    ],
+)
+def test_make_camera_refuses_bad_numbers(kwargs, message):
+    with pytest.raises(jaxrt.SceneError, match=message):
+        cam.make_camera(8, 8, **kwargs)
+
+
+@pytest.mark.parametrize("angle, message", [(float("nan"), "angle: nan is not a finite"), ("left", "angle: expected")])
+def test_rotate_yaw_refuses_bad_angles(angle, message):
+    with pytest.raises(jaxrt.SceneError, match=message):
+        cam.rotate_yaw(cam.make_camera(8, 8), angle)
+
+
+@pytest.mark.parametrize(
+    "position, target, up, message",
+    [
+        ((0.0, 0.0, -3.0), (0.0, 0.0, -3.0), (0.0, -1.0, 0.0), r"target: \[0.0, 0.0, -3.0\] is the camera position"),
+        ((1e4, 0.0, 0.0), (1e4 + 1e-4, 0.0, 0.0), (0.0, -1.0, 0.0), "target: .* is the camera position"),  # equal in float32
+        ((0.0, 0.0, -3.0), (0.0, 5.0, -3.0), (0.0, -1.0, 0.0), "up: the target .* is straight along up"),
+        ((0.0, 0.0, -3.0), (0.0, -5.0, -3.0), (0.0, -1.0, 0.0), "up: the target .* is straight along up"),
+        ((0.0, 0.0, -3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), r"up: \(0, 0, 0\) has no direction"),
+        ((0.0, 0.0, -3.0), (0.0, np.nan, 0.0), (0.0, -1.0, 0.0), "target: .* is not three finite numbers"),
+        ((0.0, 0.0, -3.0), "centre", (0.0, -1.0, 0.0), "target: 'centre' is not three finite numbers"),
+    ],
+)
+def test_look_at_refuses_aims_without_a_direction_or_a_roll(position, target, up, message):
+    c = cam.make_camera(8, 8, position=position)
+    with pytest.raises(jaxrt.SceneError, match=message):
+        cam.look_at(c, target, up)
+
+
+def test_look_at_still_works_under_jit_and_grad():
+    """Traced inputs are not checked (their values are unknown), so jit and grad still apply."""
+    import jax
+
+    c = cam.make_camera(8, 8)
+    target = jnp.asarray([0.3, -0.2, 1.0], jnp.float32)
+    jitted = jax.jit(cam.look_at)(c, target)
+    np.testing.assert_allclose(f64(jitted.rotation), f64(cam.look_at(c, target).rotation), rtol=0, atol=ATOL)
+    turned = jax.jit(cam.rotate_yaw)(c, jnp.float32(0.4))
+    np.testing.assert_allclose(f64(turned.rotation), f64(cam.rotate_yaw(c, 0.4).rotation), rtol=0, atol=ATOL)
+    g = jax.grad(lambda t: cam.look_at(c, t).forward[0])(target)
+    assert np.isfinite(np.asarray(g)).all() and float(g[0]) > 0  # moving the target right turns forward right
+    # A traced yaw inside make_camera (jit over the angle) is not refused either.
+    rot = jax.jit(lambda y: cam.make_camera(8, 8, yaw=y).rotation)(jnp.float32(0.4))
+    np.testing.assert_allclose(f64(rot), f64(cam.yaw_matrix(jnp.float32(0.4))), rtol=0, atol=ATOL)
