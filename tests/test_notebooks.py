@@ -14,7 +14,11 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
-CELL_TIMEOUT_S = 120
+#: Seconds one cell may take. Not a speed check (speed is measured in
+#: benchmarks/, never asserted): a cell that compiles several kernels on a
+#: loaded 2-core CI machine took ~200 s in notebook 09 and failed the old
+#: 120 s limit. 900 s still stops a hung kernel well within a CI job.
+CELL_TIMEOUT_S = 900
 
 
 def test_there_are_notebooks():
@@ -47,6 +51,19 @@ def test_notebook_runs(path, monkeypatch):
     assert images, "the notebook displayed no image"
     # The first code cell reads the size from the environment: the run was tiny.
     assert "JAXRT_NOTEBOOK_SIZE" in next(c.source for c in nb.cells if c.cell_type == "code")
+
+
+def test_cell_timeout_allows_a_slow_cell_under_load():
+    assert CELL_TIMEOUT_S >= 900
+
+
+def test_the_notebooks_extra_installs_nbconvert():
+    """``jupyter nbconvert --execute`` (docs/notebooks.md) needs nbconvert, not only nbclient."""
+    import tomllib
+
+    pyproject = pathlib.Path(__file__).parent.parent / "pyproject.toml"
+    extra = tomllib.loads(pyproject.read_text())["project"]["optional-dependencies"]["notebooks"]
+    assert any(req.split(">")[0].split("=")[0].strip() == "nbconvert" for req in extra), extra
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
