@@ -37,7 +37,8 @@ def render_aovs(scene, camera, names=AOVS) -> dict[str, np.ndarray]:
     names = tuple(dict.fromkeys(names))
     unknown = [n for n in names if n not in AOVS]
     if unknown or not names:
-        raise SceneError(f"aov: unknown output {(unknown[0] if unknown else names)!r}; use some of {', '.join(AOVS)}")
+        bad = unknown[0] if unknown else names
+        raise SceneError(f"aov: unknown output {bad!r}; use some of {', '.join(AOVS)}")
     out = _render_aovs(scene, camera, names)
     return {n: np.asarray(v) for n, v in zip(names, out)}
 
@@ -71,4 +72,5 @@ def _render_aovs(scene, camera, names):
         return tuple(values[k].astype(jnp.float32) for k in names)
 
     out = jax.lax.map(one_chunk, pixel)
-    return tuple(v.reshape((n_chunks * chunk,) + v.shape[2:])[:n].reshape((height, width) + v.shape[2:]) for v in out)
+    flat = (v.reshape((n_chunks * chunk,) + v.shape[2:])[:n] for v in out)  # drop the padding
+    return tuple(v.reshape((height, width) + v.shape[1:]) for v in flat)

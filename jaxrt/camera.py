@@ -197,7 +197,9 @@ def _check_aim(position: np.ndarray, target, up) -> None:
             "to look in; give a target away from the camera"
         )
     if not np.linalg.norm(u) > 0:
-        raise SceneError("up: (0, 0, 0) has no direction; give the world's up, e.g. up=(0, -1, 0) (y points down)")
+        raise SceneError(
+            "up: (0, 0, 0) has no direction; give the world's up, e.g. up=(0, -1, 0) (y points down)"
+        )
     sine = np.linalg.norm(np.cross(u, to)) / (np.linalg.norm(u) * np.linalg.norm(to))
     if sine < LOOK_AT_MIN_SINE:
         raise SceneError(

@@ -130,8 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop rays carrying less than this share of a pixel (default 1e-4)")
     r.add_argument("--branching", choices=("tree", "stochastic"), default=None,
                    help="glass ray tree: keep the heaviest --slots branches, or follow one at random")
-    r.add_argument("--slots", type=_positive_int("--slots"), default=None, help="ray slots per pixel (tree branching; only glass_fresnel scenes split rays)")
-    r.add_argument("--spp", type=_positive_int("--spp"), default=None, help="paths per pixel (stochastic branching; only glass_fresnel scenes split rays)")
+    r.add_argument("--slots", type=_positive_int("--slots"), default=None,
+                   help="ray slots per pixel (tree branching; only glass_fresnel scenes split rays)")
+    r.add_argument("--spp", type=_positive_int("--spp"), default=None,
+                   help="paths per pixel (stochastic branching; only glass_fresnel scenes split rays)")
     r.add_argument("--model", choices=("report", "physical"), default=None,
                    help="the report's formulas, or Lambert and exact Fresnel")
     r.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
@@ -262,7 +264,10 @@ def _settings(args, preset):
 def ignored_flags(args, preset, settings) -> list[str]:
     """Warnings for flags given that cannot change this render (see ``docs/reliability.md``)."""
     kinds = preset.scene.materials
-    given = lambda *names: [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is not None]  # noqa: E731
+
+    def given(*names):
+        return [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is not None]
+
     out = []
     if not kinds.has("mirror", "glass", "glass_fresnel", "semi_specular"):
         flags = given("max_bounces", "min_weight", "branching", "slots", "spp")
@@ -281,7 +286,7 @@ def ignored_flags(args, preset, settings) -> list[str]:
     elif settings.branching == "stochastic" and args.slots is not None:
         out.append(f"--slots {args.slots} has no effect with stochastic branching (one path per sample); "
                    "use --spp for more paths")
-    if args.exposure and args.out.lower().endswith((".exr", ".npy")) and not args.frames:
+    if args.exposure and args.out.lower().endswith((".exr", ".npy")):
         out.append(f"--exposure has no effect on {Path(args.out).suffix}: it keeps the rendered linear "
                    "values; write a .png for an exposed picture")
     if args.frames and args.tile_size is not None:
@@ -346,10 +351,13 @@ def _save_partial(args, stop) -> int:
     """Ctrl-C: the finished part goes beside ``--out``, which is left as it was."""
     from . import io
 
-    image = stop.image if stop.image.flags.writeable else stop.image.copy()  # no copy of a 12 GiB frame
-    image[~stop.done] = UNFINISHED
     out = Path(args.out)
     kept = f"; {str(out)!r} is unchanged" if out.exists() else ""
+    if not stop.done.any():  # e.g. still compiling: an all-magenta file helps nobody
+        print(f"jaxrt: interrupted before any tile was finished; nothing written{kept}", file=sys.stderr)
+        return 130
+    image = stop.image if stop.image.flags.writeable else stop.image.copy()  # no copy of a 12 GiB frame
+    image[~stop.done] = UNFINISHED
     if stop.done.all():
         what = f" during anti-aliasing: {int(stop.unsmoothed.sum())} edge pixels keep their one-ray colour"
     else:
@@ -460,7 +468,8 @@ def version() -> str:
 
 
 def version_line() -> str:
-    """``jaxrt 0.1.0 (jax 0.10.2, jaxlib 0.10.2, Python 3.11.7)``: what a bug report needs, without starting JAX."""
+    """``jaxrt 0.1.0 (jax 0.10.2, jaxlib 0.10.2, Python 3.11.7)``: what a bug report needs,
+    read without starting JAX."""
     from importlib import metadata
     import platform
 

@@ -215,6 +215,18 @@ def test_ctrl_c_during_antialiasing_and_without_an_old_file(tmp_path, capsys, mo
     np.testing.assert_array_equal(np.load(tmp_path / "a.partial.npy"), 0.5)
 
 
+def test_ctrl_c_before_any_tile_writes_nothing(tmp_path, capsys, monkeypatch):
+    def interrupted(scene, camera, settings, **kwargs):  # e.g. during the first compile
+        raise RenderInterrupted(np.zeros((10, 12, 3), np.float32), np.zeros((10, 12), bool))
+
+    monkeypatch.setattr(cli, "render_tiles", interrupted)
+    (tmp_path / "a.png").write_bytes(b"old")
+    code, _, err = run(capsys, "render", *SIZE, "-o", str(tmp_path / "a.png"))
+    assert code == 130 and "before any tile was finished; nothing written" in err and "is unchanged" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png"]
+    assert (tmp_path / "a.png").read_bytes() == b"old"
+
+
 def _immutable(path):
     if not shutil.which("chattr") or subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode:
         pytest.skip("chattr +i needs root and a file system with inode flags")

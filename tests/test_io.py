@@ -149,3 +149,13 @@ def test_no_colour_science_warning_without_matplotlib(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     assert abs(float(proc.stdout) - 0.5) < 0.0045
+
+
+def test_a_fifo_or_device_is_not_replaced(tmp_path, image):
+    import os
+
+    fifo = tmp_path / "pipe.png"
+    os.mkfifo(fifo)
+    with pytest.raises(ImageIOError, match="exists and is not a regular file"):
+        save_image(fifo, image)
+    assert fifo.is_fifo()
