@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -185,11 +185,50 @@ class Scene:
 # --------------------------------------------------------------------------
 
 
-def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> np.ndarray:
+#: float32's largest finite value: the renderer computes in float32, so a
+#: number that is finite in float64 but not after the cast gives NaN pixels.
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+#: Scene sizes (bounding-box extent, or the largest coordinate) outside this
+#: range in world units get a warning: float32 hits lose their meaning there
+#: (the renderer is tested from 1e-4 to 1e4 units).
+EXTENT_RANGE = (1e-6, 1e7)
+
+
+def real_numbers(name: str, value, fix: str) -> np.ndarray:
+    """``value`` as a float64 array, refusing what NumPy would quietly convert:
+    text (``"1.5"``, ``"nan"``, ``"True"``) and booleans."""
+    text = f"{name}: expected numbers, got {value!r}; {fix}"
+    if isinstance(value, (str, bytes)):
+        raise SceneError(text)
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        arr = np.asarray(value)
     except (TypeError, ValueError):
-        raise SceneError(f"{name}: expected numbers, got {value!r}; {fix}") from None
+        raise SceneError(text) from None
+    if arr.dtype.kind == "O":  # mixed Python objects: numbers only
+        if any(isinstance(x, (str, bytes, bool, np.bool_)) for x in arr.reshape(-1)):
+            raise SceneError(text)
+        try:
+            arr = arr.astype(np.float64)
+        except (TypeError, ValueError):
+            raise SceneError(text) from None
+    if arr.dtype.kind not in "iuf":  # booleans, text, complex numbers, dates
+        raise SceneError(text)
+    return arr.astype(np.float64)
+
+
+def _float32_finite(name: str, arr: np.ndarray, fix: str = "rescale the scene", index: bool = True) -> None:
+    """Refuse values that are finite but overflow float32 (``1e39``)."""
+    with np.errstate(over="ignore"):
+        bad = ~np.isfinite(arr.astype(np.float32))
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = f"{name}{list(idx)}" if index and idx else name
+        raise SceneError(f"{where} is {arr[idx]:g}, beyond float32's range (±{FLOAT32_MAX:.3g}) "
+                         f"in which jaxrt renders; {fix}")
+
+
+def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> np.ndarray:
+    arr = real_numbers(name, value, fix)
     if arr.ndim != 1 + len(shape_tail) and not (arr.size == 0):
         raise SceneError(
             f"{name}: expected shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}; {fix}"
@@ -204,21 +243,54 @@ def _as_float_array(name: str, value, shape_tail: tuple[int, ...], fix: str) -> 
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise SceneError(f"{name}{list(idx)} is {arr[idx]}; every value must be finite. {fix}")
+    _float32_finite(name, arr)
     return arr
 
 
 def _vec3(name: str, value, *, nonnegative: bool = False) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        arr = real_numbers(name, value, "")
+    except SceneError:
         raise SceneError(f"{name}: expected three numbers, got {value!r}") from None
     if arr.shape != (3,):
         raise SceneError(f"{name}: expected three numbers, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise SceneError(f"{name}: {arr.tolist()} is not finite; give three finite numbers")
+    _float32_finite(name, arr, "use values below that", index=False)
     if nonnegative and (arr < 0).any():
         raise SceneError(f"{name}: {arr.tolist()} has a negative component; use values >= 0")
     return arr
+
+
+def _scalar(name: str, value, fix: str) -> float:
+    """One real number (not text, not a boolean), finite in float32."""
+    if isinstance(value, (str, bytes, bool, np.bool_)) or not np.ndim(value) == 0:
+        raise SceneError(f"{name}: expected a number, got {value!r}; {fix}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SceneError(f"{name}: expected a number, got {value!r}; {fix}") from None
+    with np.errstate(over="ignore"):
+        if not np.isfinite(np.float32(v)):
+            raise SceneError(f"{name}: {v:g} is not a finite float32 number; {fix}")
+    return v
+
+
+def _check_extent(tris: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> None:
+    """Warn when float32 cannot resolve the scene: too large, too small, or far from the origin."""
+    pts = np.concatenate([tris.reshape(-1, 3), centers - radii[:, None], centers + radii[:, None]])
+    extent = float(np.max(pts.max(0) - pts.min(0)))
+    reach = float(np.max(np.abs(pts)))
+    lo, hi = EXTENT_RANGE
+    if extent < lo or max(extent, reach) > hi:
+        import warnings
+
+        what = f"coordinates up to {reach:.3g}" if reach > hi and extent <= hi else f"extent {extent:.3g}"
+        warnings.warn(
+            f"scene: {what} world units; float32 hits are meaningless at that scale "
+            f"(keep scenes between {lo:g} and {hi:g} units); rescale the scene, e.g. to about 1 to 1000 units",
+            stacklevel=3,
+        )
 
 
 def make_material(kind: str = "diffuse", albedo=(0.75, 0.75, 0.75), **params) -> dict:
@@ -240,28 +312,28 @@ def _material_rows(materials: Sequence[dict]) -> tuple[tuple[str, ...], dict]:
     declared = registry.params()
     kinds, values = [], {name: [] for name in declared}
     for i, m in enumerate(materials):
+        if not isinstance(m, Mapping):
+            raise SceneError(f"materials[{i}]: expected a dict from make_material(), got {m!r}")
         kind = m.get("kind", "diffuse")
-        if kind not in registry.REGISTRY:
+        if not isinstance(kind, str) or kind not in registry.REGISTRY:
             raise SceneError(
                 f"materials[{i}].kind: unknown material {kind!r}; use one of {', '.join(registry.KINDS)}"
             )
         kinds.append(kind)
         own = {p.name for p in registry.get(kind).params}
-        for key in m:
+        for key in sorted(m, key=str):  # a misspelt key would otherwise be ignored and its default used
             if key != "kind" and key not in declared:
-                raise SceneError(f"materials[{i}].{key}: unknown parameter; {kind} takes "
-                                 f"{', '.join(sorted(own)) or 'none'}")
+                raise SceneError(f"materials[{i}]: unknown field {key!r}; a {kind} material has kind"
+                                 f"{''.join(', ' + p for p in sorted(own))}")
         for name, p in declared.items():
             field_name = f"materials[{i}].{name}"
             raw = m.get(name, p.default)
             if p.size == 3:
                 v = _vec3(field_name, raw, nonnegative=p.lo >= 0)
             else:
-                try:
-                    v = float(raw)
-                except (TypeError, ValueError):
-                    raise SceneError(f"{field_name}: expected a number, got {raw!r}") from None
-                if name == "ior" and (not np.isfinite(v) or v < p.lo):
+                fix = "use an index of refraction >= 1, e.g. 1.52" if name == "ior" else f"use a number in [{p.lo}, {p.hi}]"
+                v = _scalar(field_name, raw, fix)
+                if name == "ior" and v < p.lo:
                     raise SceneError(f"{field_name}: {v} is not an index of refraction; use a value >= 1")
                 if not (p.lo <= v <= p.hi):
                     raise SceneError(f"{field_name}: {v} is outside [{p.lo}, {p.hi}]; use a fraction")
@@ -318,13 +390,15 @@ def make_scene(
         "give vertices as (T, 3, 3) finite numbers",
     )
     if len(tris):
-        area2 = np.linalg.norm(np.cross(tris[:, 2] - tris[:, 0], tris[:, 1] - tris[:, 0]), axis=-1)
-        size = np.max(np.abs(tris), axis=(1, 2)) + 1e-30
+        # On the float32 vertices the renderer sees: distinct in float64 is not enough.
+        t32 = tris.astype(np.float32).astype(np.float64)
+        area2 = np.linalg.norm(np.cross(t32[:, 2] - t32[:, 0], t32[:, 1] - t32[:, 0]), axis=-1)
+        size = np.max(np.abs(t32), axis=(1, 2)) + 1e-30
         degenerate = area2 <= 1e-12 * size**2
         if degenerate.any():
             i = int(np.argmax(degenerate))
             raise SceneError(
-                f"triangles[{i}]: degenerate triangle (zero area, vertices {tris[i].tolist()}); "
+                f"triangles[{i}]: degenerate triangle (zero area in float32, vertices {tris[i].tolist()}); "
                 "remove it or move a vertex"
             )
     tri_mat = _ids("triangle_material", triangle_material, len(tris))
@@ -333,15 +407,20 @@ def make_scene(
         "spheres_center", np.zeros((0, 3)) if spheres_center is None else spheres_center, (3,),
         "give centres as (S, 3) finite numbers",
     )
-    radii = np.asarray(np.zeros((0,)) if spheres_radius is None else spheres_radius, np.float64)
+    radii = real_numbers("spheres_radius", np.zeros((0,)) if spheres_radius is None else spheres_radius,
+                     "give one radius > 0 per sphere")
     if radii.shape != (len(centers),):
         raise SceneError(f"spheres_radius: expected {len(centers)} radii, got shape {radii.shape}")
-    if len(radii) and not (np.isfinite(radii).all() and (radii > 0).all()):
-        i = int(np.argmax(~(np.isfinite(radii) & (radii > 0))))
-        raise SceneError(f"spheres_radius[{i}] is {radii[i]}; a radius must be a finite number > 0")
+    with np.errstate(over="ignore"):
+        r32 = radii.astype(np.float32)  # what the renderer sees: 1e39 is inf, 1e-50 is 0
+    if len(radii) and not (np.isfinite(r32).all() and (r32 > 0).all()):
+        i = int(np.argmax(~(np.isfinite(r32) & (r32 > 0))))
+        raise SceneError(f"spheres_radius[{i}] is {radii[i]}; a radius must be a finite number > 0, "
+                         f"also in float32 (at most {FLOAT32_MAX:.3g}, not rounding to 0)")
     sph_mat = _ids("spheres_material", spheres_material, len(centers))
     if len(tris) + len(centers) == 0:
         raise SceneError("triangles/spheres: the scene is empty; add at least one primitive")
+    _check_extent(tris, centers, radii)
 
     f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
     i32 = lambda x: jnp.asarray(np.asarray(x, np.int32))  # noqa: E731

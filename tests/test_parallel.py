@@ -158,4 +158,5 @@ def test_a_frame_of_one_tile_shows_a_progress_bar_when_it_runs_long(monkeypatch,
     monkeypatch.setattr(parallel, "_render_tile", lambda *a: (time.sleep(4.0), real(*a))[1])
     parallel.render_tiles(p.scene, p.camera, p.settings)
     err = capsys.readouterr().err
-    assert "render" in err and "64/64" in err
+    # Shown at 0 % while the tile runs (the ticker), then at 100 %.
+    assert "render:   0%" in err and "render: 100%" in err

@@ -22,13 +22,7 @@ def test_moving_light_or_changing_colour_does_not_recompile(fig14):
     size = compiled_count()
     moved = jaxrt.move_light(p.scene, p.camera, right=0.2, down=0.3)
     recoloured = p.scene.replace(
-        materials=p.scene.materials.__class__(
-            albedo=p.scene.materials.albedo.at[0].set(0.5),
-            ior=p.scene.materials.ior,
-            reflectance=p.scene.materials.reflectance,
-            absorption=p.scene.materials.absorption,
-            kinds=p.scene.materials.kinds,
-        )
+        materials=p.scene.materials.replace(albedo=p.scene.materials.albedo.at[0].set(0.5))
     )
     turned = jaxrt.rotate_yaw(jaxrt.move(p.camera, forward=0.5), 0.2)
     images = [np.asarray(render(s, c, p.settings)) for s, c in ((moved, p.camera), (recoloured, p.camera), (p.scene, turned))]
