@@ -9,15 +9,17 @@ spp) on one device, compiled once per variant and timed in turns:
 
 * ``final``: what ``jaxrt.render`` runs;
 * ``no camera culling``: every triangle in every chunk's closest-hit loop
-  (``accel.camera_keep`` keeps all);
-* ``no shadow culling``: every triangle in the shadow loop
-  (``accel.shadow_keep`` keeps all);
-* ``(N, 3) arrays``: the vector integrator (``report.radiance``), as before
-  the component path; it has no culling either;
+  (the intersector ignores the ``rows=`` hint, as one without the
+  ``camera_culling`` capability does; ``jaxrt.accel.culling.camera_keep``);
+* ``no shadow culling``: every triangle in the shadow loop (the
+  ``viewer=`` hint ignored; ``jaxrt.accel.culling.shadow_keep``);
 * ``two hash chains per sample`` (16 spp only): the jittered offsets drawn as
   before ``sampling.uniform_pair``, two five-round hash chains per sample
-  (other random numbers, so another image of the same expectation);
-* ``all undone``: the last two together, the frame as it was.
+  (other random numbers, so another image of the same expectation).
+
+(The ``(N, 3) arrays`` rows of earlier runs timed the vector integrator
+``report.radiance``; every vector is a ``jaxrt.vec.V3`` now and that
+integrator is gone, so there is nothing left to switch back to.)
 
 Each row gives the median wall time of ``--repeats`` back-to-back frames
 (each batch after one untimed frame), ``--rounds`` rounds, the process's CPU
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import os
 import sys
 
@@ -45,7 +48,8 @@ from _harness import compile_time, header, source_state, time_in_turns  # noqa: 
 from peers import errors, reference_image  # noqa: E402
 
 from jaxrt import accel, antialias, sampling  # noqa: E402
-from jaxrt.integrators import report  # noqa: E402
+
+_render_module = importlib.import_module("jaxrt.render")  # the module (``jaxrt.render`` is the function)
 
 
 def _two_chain_offsets(n, seed, pixel, k):
@@ -74,18 +78,38 @@ def patched(*changes):
             setattr(obj, name, value)
 
 
-def keep_all(scene, *args):
-    return jnp.ones(scene.triangles.count, bool)
+class _WithoutHints(accel.BruteForce):
+    """The fast intersector with the culling hints (``rows=``, ``viewer=``) ignored, as an
+    intersector without the ``camera_culling`` / ``shadow_culling`` capability ignores them."""
+
+    def __init__(self, method, *, camera=True, shadow=True):
+        super().__init__(method)
+        self.use_rows, self.use_viewer = camera, shadow
+        dropped = {"camera_culling"} if not camera else set()
+        self.capabilities = self.capabilities - dropped - ({"shadow_culling"} if not shadow else set())
+
+    def closest(self, scene, o, d, rows=None):
+        return super().closest(scene, o, d, rows if self.use_rows else None)
+
+    def occluded(self, scene, o, d, t_max, viewer=None):
+        return super().occluded(scene, o, d, t_max, viewer if self.use_viewer else None)
+
+
+def _intersector(**culling):
+    """``make_intersector`` as ``jaxrt.render`` calls it at trace time, the fast kernel without some culling."""
+    original = accel.make_intersector
+
+    def make(kernel="fast", method="moller-trumbore"):
+        return _WithoutHints(method, **culling) if kernel == "fast" else original(kernel, method)
+
+    return (_render_module, "make_intersector", make)
 
 
 VARIANTS = {
     "final": (),
-    "no camera culling": ((accel, "camera_keep", keep_all),),
-    "no shadow culling": ((accel, "shadow_keep", keep_all),),
-    "(N, 3) arrays": ((report, "components_supported", lambda *a: False),),
+    "no camera culling": (_intersector(camera=False),),
+    "no shadow culling": (_intersector(shadow=False),),
     "two hash chains per sample": ((antialias, "jittered_offset", _two_chain_offsets),),
-    "all undone": ((report, "components_supported", lambda *a: False),
-                   (antialias, "jittered_offset", _two_chain_offsets)),
 }
 
 
@@ -116,9 +140,7 @@ def main() -> None:
         runs = {}
         for name, changes in VARIANTS.items():
             if spp == 1 and "hash" in name:
-                continue  # pixel centres: no random numbers, the same program as "final" / "(N, 3)"
-            if spp == 1 and name == "all undone":
-                continue
+                continue  # pixel centres: no random numbers, the same program as "final"
             with patched(*changes):  # only tracing needs the patch
                 frame = jax.jit(lambda s, c, settings=settings: jaxrt.render_image(s, c, settings))
                 seconds, compiled = compile_time(frame, scene, preset.camera)

@@ -34,9 +34,6 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _harness import header, median_ms, run_child, time_in_turns  # noqa: E402
 
-from jaxrt.integrators import whitted  # noqa: E402
-from jaxrt.render import render_points  # noqa: E402
-from jaxrt.trace import make_intersector  # noqa: E402
 
 
 SCHEMES = ("contiguous", "round-robin tiles", "dealt pixels")
@@ -69,14 +66,13 @@ def balance(size: int, repeats: int) -> None:
     def frame_part(scene, camera, ids):
         px = (ids % camera.width).astype(jnp.float32) + 0.5
         py = (ids // camera.width).astype(jnp.float32) + 0.5
-        return render_points(scene, camera, s, px, py, ids, 0)
+        return jaxrt.render_points(scene, camera, s, px, py, ids, 0)
 
     @jax.jit
     def segments(scene, camera, ids):
         px = (ids % camera.width).astype(jnp.float32) + 0.5
         py = (ids // camera.width).astype(jnp.float32) + 0.5
-        o, d = jaxrt.primary_rays(camera, px, py)
-        _, stats = whitted.radiance(scene, o, d, s, make_intersector(s.kernel, s.method), ids, 0, return_stats=True)
+        _, stats = jaxrt.render_points(scene, camera, s, px, py, ids, 0, return_stats=True)
         return stats.segments.sum()
 
     print(f"## balance: fig38 at {size}x{size}, 2 devices, tiles of {tile} pixels\n")
@@ -112,10 +108,8 @@ def early(size: int, repeats: int) -> None:
         ids = jnp.arange(size * size, dtype=jnp.int32)
         segs = {}
         for mw, s in rows.items():
-            o, d = jaxrt.primary_rays(camera, (ids % size) + 0.5, (ids // size) + 0.5)
-            run = jax.jit(lambda sc: whitted.radiance(sc, o, d, s, make_intersector(s.kernel, s.method), ids, 0,
-                                                      return_stats=True)[1].segments.sum())
-            segs[mw] = int(run(scene))
+            run = jax.jit(lambda sc, c, s=s: jaxrt.render_pixels(sc, c, s, ids, 0, return_stats=True)[1].segments.sum())
+            segs[mw] = int(run(scene, camera))
         for mw in (1e-4, 0.0):
             speed = median_ms(t[0.0]) / median_ms(t[mw])
             print(f"| {grid[0] * grid[1]}{' jittered' if grid[2] else ''} | {mw:g} | {median_ms(t[mw]):.0f} | "

@@ -35,7 +35,7 @@ process that renders fig. 14 at each ``--memory-sizes`` with the fast kernel.
 ``--recursive`` (report §7, §8, §10) times the presets with a bounce loop
 (``RECURSIVE_FIGURES``) the same way and prints its own tables: per figure
 the segments traced (camera and bounce rays, from
-``whitted.radiance(..., return_stats=True)``), shadow rays, Mrays/s over all
+``jaxrt.render_pixels(..., return_stats=True)``), shadow rays, Mrays/s over all
 of them, the bounce depths reached; the preset against ``min_weight=0`` and
 against ``compact=0`` (the dense loop, with the share of a plain scan's
 slots that are dead); ``tree`` against ``stochastic`` at about equal time
@@ -96,6 +96,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxrt import accel, shading, vec  # noqa: E402
+from jaxrt.vec import V3  # noqa: E402
 from jaxrt.render import render_image  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -279,36 +280,37 @@ def _patched(module, **attrs) -> Iterator[None]:
 
 
 def _shadow_variant(from_light: bool):
-    """shading._direct_light with the shadow ray as a unit direction and a distance,
+    """``shading.point_light_factor`` with the shadow ray as a unit direction and a distance,
     traced from the surface (one origin per ray, as it first was) or from the light."""
     import jax.numpy as jnp
 
-    def direct_light(scene, srf, intersector):
-        to_light = scene.light.position - srf.point
-        r2 = shading._dot(to_light, to_light)
-        cos = jnp.maximum(shading._dot(to_light * jax.lax.rsqrt(r2)[:, None], srf.normal), 0.0)
-        D = scene.light.power * (cos / (4 * jnp.pi * r2))[:, None]
+    def point_light_factor(scene, srf, intersector=None, viewer=None):
+        light = V3.of(scene.light.position)
+        to_light = light - srf.point
+        r2 = vec.dot(to_light, to_light)
+        cos = jnp.maximum(vec.dot(to_light * jax.lax.rsqrt(r2), srf.normal), 0.0)
+        g = cos / (4 * jnp.pi * r2)
         if intersector is None:
-            return D
+            return g
         with jax.named_scope("shadow_rays"):
             origin = shading.spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
-            to_light = scene.light.position - origin
-            dist = jnp.sqrt(shading._dot(to_light, to_light))
-            toward = to_light / dist[:, None]
-            if from_light:
-                blocked = intersector.occluded(scene, scene.light.position, -toward, dist)
+            to_light = light - origin
+            dist = jnp.sqrt(vec.dot(to_light, to_light))
+            toward = to_light * (1.0 / dist)
+            if from_light:  # a shared origin: the intersector may still cull with viewer
+                blocked = intersector.occluded(scene, light, -toward, dist, viewer=viewer)
             else:
-                blocked = intersector.occluded(scene, origin, toward, dist)
-            return jnp.where(blocked[:, None], 0.0, D)
+                blocked = intersector.occluded(scene, origin, toward, dist, viewer=viewer)
+            return jnp.where(blocked, 0.0, g)
 
-    return direct_light
-
-
-_forward_shadow_direct_light = _shadow_variant(from_light=False)
-_unit_shadow_direct_light = _shadow_variant(from_light=True)
+    return point_light_factor
 
 
-def _camera_rays_as_plain(pixel, width):
+_forward_shadow_factor = _shadow_variant(from_light=False)
+_unit_shadow_factor = _shadow_variant(from_light=True)
+
+
+def _pixel_centres_by_division(pixel, width):
     return (pixel % width).astype(np.float32) + 0.5, (pixel // width).astype(np.float32) + 0.5
 
 
@@ -316,7 +318,7 @@ def _with_kernel(**options):
     """Patch the fast kernel's tuning knobs (the name render.py calls at trace time)."""
 
     def make(kernel, method):
-        return accel.make(method, **options) if kernel == "fast" else _orig_make_intersector(kernel, method)
+        return accel.BruteForce(method, **options) if kernel == "fast" else _orig_make_intersector(kernel, method)
 
     return lambda: _patched(_render_module, make_intersector=make)
 
@@ -326,18 +328,20 @@ _orig_make_intersector = _render_module.make_intersector
 #: label -> patch; each row is the final frame with one change.
 ABLATIONS: dict[str, Callable | None] = {
     "final": None,
-    "shadow rays from the surface": lambda: _patched(shading, _direct_light=_forward_shadow_direct_light),
+    "shadow rays from the surface": lambda: _patched(shading, point_light_factor=_forward_shadow_factor),
     "shadow rays from the light, unit direction + distance": lambda: _patched(
-        shading, _direct_light=_unit_shadow_direct_light
+        shading, point_light_factor=_unit_shadow_factor
     ),
-    "camera.primary_rays + int div": lambda: _patched(
-        accel, primary_rays=jaxrt.camera.primary_rays, pixel_centres=_camera_rays_as_plain
+    "pixel centres by integer division": lambda: _patched(
+        _render_module, pixel_centres=_pixel_centres_by_division
     ),
-    "vec.dot / max_abs reductions in shading": lambda: _patched(shading, _dot=vec.dot, _max_abs=vec.max_abs),
     "t and id carried separately": _with_kernel(pack=False),
     "1 triangle per loop step": _with_kernel(group=1),
-    "all triangles in one step (one-trip loop)": lambda: _patched(accel, _groups=lambda count, group: (count, 1)),
 }
+# Rows of earlier runs that have nothing left to switch back to: "camera.primary_rays"
+# (one camera-ray code now, jaxrt.camera.camera_rays), "vec.dot / max_abs reductions
+# in shading" (every vector is a jaxrt.vec.V3 of components) and "all triangles in one
+# step (one-trip loop)" (the loop layout is the fast kernel's own, not a public knob).
 
 #: Kernel knobs for --sweep.
 SWEEP = {f"group={g}": _with_kernel(group=g) for g in (1, 2, 4, 6, 8, 10, 15)}
@@ -367,7 +371,7 @@ def _recursive_row(name: str, label: str, **changes) -> Row:
 
 def path_stats(name: str, size: int, changes: dict) -> dict:
     """Per-pixel bounce statistics of preset ``name`` with ``changes``, from
-    ``whitted.radiance(..., return_stats=True)`` over the frame's chunks (the
+    ``jaxrt.render_pixels(..., return_stats=True)`` over the frame's chunks (the
     same chunks and seed as ``render``), plus what the dense loop would trace.
 
     * ``segments``: ray segments traced (camera ray + every bounce ray, every
@@ -380,19 +384,13 @@ def path_stats(name: str, size: int, changes: dict) -> dict:
       camera rays; ``dead`` = 1 - segments / dense_slots;
     * ``image``: the colours, to check against the frame.
     """
-    from jaxrt.integrators import whitted
-    from jaxrt.trace import make_intersector
-
     p = jaxrt.get_preset(name, size, size)
     s = p.settings.replace(**changes)
-    intersector = make_intersector(s.kernel, s.method)
     seed = np.uint32(0)
 
     @jax.jit
     def run(scene, camera, ids):
-        px, py = accel.pixel_centres(ids, camera.width)
-        o, d = accel.primary_rays(camera, px, py)
-        colour, st = whitted.radiance(scene, o, d, s, intersector, ids, jax.numpy.asarray(seed), return_stats=True)
+        colour, st = jaxrt.render_pixels(scene, camera, s, ids, jax.numpy.asarray(seed), return_stats=True)
         return colour, st.depth, st.segments
 
     n = size * size

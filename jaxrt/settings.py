@@ -80,8 +80,11 @@ class Settings:
     aa: AntiAliasing | str = AntiAliasing()
 
     def __post_init__(self):
-        from .accel import KERNELS
-        from .integrators import NAMES
+        from . import accel, integrators
+
+        # Read the registries now, not at import: a kind registered later is accepted.
+        KERNELS = tuple(accel.REGISTRY)
+        NAMES = ("auto",) + tuple(integrators.REGISTRY)
 
         object.__setattr__(self, "aa", parse_aa(self.aa))  # one hashable form for the cache key
         for name, allowed in (
