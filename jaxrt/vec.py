@@ -61,8 +61,15 @@ class V3(NamedTuple):
         return cls(a[..., 0], a[..., 1], a[..., 2])
 
     def stack(self) -> Array:
-        """The ``(..., 3)`` array (for output, and for code that wants rows)."""
-        return jnp.stack(jnp.broadcast_arrays(self.x, self.y, self.z), axis=-1)
+        """The ``(..., 3)`` array (for output, and for code that wants rows).
+
+        Written as three in-place updates of one buffer, not ``jnp.stack``: XLA:CPU
+        fuses each component's whole computation into a concatenation and runs it
+        unvectorised (the direct-light frame took 1.6x as long, same bits).
+        """
+        x, y, z = jnp.broadcast_arrays(self.x, self.y, self.z)
+        out = jnp.zeros(x.shape + (3,), jnp.result_type(x, y, z))
+        return out.at[..., 0].set(x).at[..., 1].set(y).at[..., 2].set(z)
 
     def map(self, f) -> "V3":
         """``f`` applied to each component."""

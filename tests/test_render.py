@@ -153,3 +153,29 @@ def test_secondary_rays_leave_a_huge_triangle_near_the_origin():
     origin = spawn(V3.of(p), V3.of(normal), t, +1, extent=np.abs(v).max()).stack()
     assert np.isfinite(np.asarray(t)).all()
     assert not np.isfinite(np.asarray(f(origin, up))).any()
+
+
+def test_any_non_negative_seed_renders_and_negative_is_refused():
+    """Seeds of 2**31 and more crashed with OverflowError after compiling (issue 21);
+    they are folded into the 32-bit word the hashes take, so each gives its own image."""
+    import pytest
+
+    p = jaxrt.get_preset("fig37", 16, 16)  # jittered lights: the seed shows
+    images = {s: np.asarray(render(p.scene, p.camera, p.settings, s)) for s in (0, 2**31, 2**32, 2**70)}
+    assert all(np.isfinite(im).all() for im in images.values())
+    assert len({im.tobytes() for im in images.values()}) == 4
+    np.testing.assert_array_equal(images[2**70], np.asarray(render(p.scene, p.camera, p.settings, 2**70)))
+    with pytest.raises(ValueError, match="seed: -1 is not a non-negative whole number"):
+        render(p.scene, p.camera, p.settings, -1)
+
+
+def test_settings_take_numpy_integers_and_refuse_text_for_switches():
+    import pytest
+
+    s = Settings(spp=np.int64(4), max_bounces=np.int32(3), min_weight=np.float32(0.01))
+    assert (s.spp, s.max_bounces) == (4, 3) and type(s.spp) is int and s == Settings(spp=4, max_bounces=3,
+                                                                                      min_weight=float(np.float32(0.01)))
+    with pytest.raises(jaxrt.SettingsError, match=r"shadows: 'no' is not True or False"):
+        Settings(shadows="no")
+    with pytest.raises(jaxrt.SettingsError, match=r"spp: 2.5 is not a whole number"):
+        Settings(spp=2.5)
