@@ -46,7 +46,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .. import optics, sampling
+from .. import materials, optics, sampling
 from .._compact import compact
 from .._types import Array
 from ..sampling import RandomContext
@@ -112,16 +112,10 @@ def shade(scene, o, d: V3, weight, inside, alive, stream, depth, ctx: Context):
         refr_w = w * (0.0 if lob.refract is None else lob.refract)
         glass = jnp.zeros_like(srf.hit)
         for kind in dict.fromkeys(scene.materials.kinds):
-            if kind in _refractive_kinds():
+            if materials.get(kind).refracts:
                 glass = glass | kind_mask(scene, srf, kind)
         inside_after = jnp.where(glass, r.entering, inside)
     return contribution, Child(refl_org, refl_dir, refl_w, inside), Child(refr_org, r.direction, refr_w, inside_after)
-
-
-def _refractive_kinds() -> tuple[str, ...]:
-    from .. import materials
-
-    return tuple(k for k, m in materials.REGISTRY.items() if m.refracts)
 
 
 # --------------------------------------------------------------------------
@@ -523,8 +517,6 @@ def radiance(scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
         left = refl.weight + refr.weight
         accum = V3(*(a + left * v for a, v in zip(accum, scene.void)))
     elif not settings.compact:  # the teaching version: every slot of every path, every bounce
-        if o.x.ndim == 0:
-            refl = refl._replace(origin=refl.origin.map(lambda a: jnp.broadcast_to(a, (n_paths,))))
         all_rows = jnp.arange(n_paths)
         paths = select(_pair(refl, refr), 0, all_rows, stream)  # (n_paths * K,) slots
         a, sg, dp = bounces_dense(scene, paths, ctx, all_rows, K, select)
