@@ -29,9 +29,22 @@ def machine() -> str:
     except (OSError, StopIteration):
         pass
     return (
-        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"{cpu} ({vector_width()}), {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"jax {jax.__version__}, device {jax.devices()[0].device_kind}"
     )
+
+
+def vector_width() -> str:
+    """The widest x86 vector extension the CPU reports (results differ between them)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next(line.split(":", 1)[1].split() for line in f if line.startswith("flags"))
+    except (OSError, StopIteration):
+        return "vector width unknown"
+    for flag, name in (("avx512f", "AVX-512, 512-bit"), ("avx2", "AVX2, 256-bit"), ("sse2", "SSE2, 128-bit")):
+        if flag in flags:
+            return name
+    return "no x86 vector flags"
 
 
 def header(title: str) -> None:

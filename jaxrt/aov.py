@@ -51,7 +51,7 @@ def _render_aovs(scene, camera, names):
     from .shading import surface
 
     width, height = camera.width, camera.height
-    intersector = make_intersector("fast", "moller-trumbore")
+    intersector = make_intersector("auto", "moller-trumbore", scene)
     sizes = {"depth": 1, "normal": 3, "albedo": 3, "position": 3}
 
     def one_chunk(ids):

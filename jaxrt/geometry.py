@@ -95,9 +95,60 @@ def intersect_triangle_moller_trumbore(o: Vec3, d: Vec3, v0: Vec3, v1: Vec3, v2:
     return _finish(t, u, v, det, area2, t_min)
 
 
+def edge_function(px, py, qx, qy):
+    """``p_x q_y - p_y q_x``, computed so that swapping ``p`` and ``q`` negates it exactly.
+
+    XLA:CPU contracts ``a * b - c * d`` into a fused multiply-add, which
+    rounds one product and not the other, so the written-out expression and
+    its mirror image differ in the last bit (measured: a third of random
+    inputs) and the sign test leaks on shared edges. Computing from the
+    corners in one canonical order (lexicographic) and negating when they came
+    the other way round gives both neighbours bitwise the same number.
+    """
+    swap = (px > qx) | ((px == qx) & (py > qy))
+    lx, ly = jnp.where(swap, qx, px), jnp.where(swap, qy, py)
+    hx, hy = jnp.where(swap, px, qx), jnp.where(swap, py, qy)
+    e = lx * hy - ly * hx
+    return jnp.where(swap, -e, e)
+
+
+def intersect_triangle_watertight(o: Vec3, d: Vec3, v0: Vec3, v1: Vec3, v2: Vec3, t_min=0.0) -> TriangleHit:
+    """Woop, Benthin and Wald (JCGT 2013): watertight on shared edges and vertices, no slack.
+
+    In a frame where the ray is the ``z`` axis (a permutation that makes
+    ``d``'s largest component ``z``, then a shear), the ray is the point
+    ``(0, 0)`` and each corner a 2-D point computed from that corner and the
+    ray alone. The ray passes edge ``p q`` on the side given by the sign of
+    the 2-D cross product ``p_x q_y - p_y q_x``; a neighbour that shares the
+    edge gets the exact negation (:func:`edge_function`), so a ray through
+    the edge is inside one of the two triangles, never outside both. (The same sign test on 3-D
+    triple products ``d . (p x q)`` is antisymmetric too, but around a vertex
+    on the ray it is dominated by rounding: measured, it leaks.) Two-sided,
+    like the other tests here; ``t`` is the sheared depth over the sum.
+    """
+    kz = jnp.argmax(jnp.abs(d))
+    kx = (kz + 1) % 3
+    ky = (kx + 1) % 3
+    sx, sy, sz = d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]
+    a, b, c = v0 - o, v1 - o, v2 - o
+    ax, ay = a[kx] - sx * a[kz], a[ky] - sy * a[kz]
+    bx, by = b[kx] - sx * b[kz], b[ky] - sy * b[kz]
+    cx, cy = c[kx] - sx * c[kz], c[ky] - sy * c[kz]
+    u = edge_function(bx, by, cx, cy)  # weight of v0
+    v = edge_function(cx, cy, ax, ay)  # weight of v1
+    w = edge_function(ax, ay, bx, by)  # weight of v2
+    inside = ((u >= 0) & (v >= 0) & (w >= 0)) | ((u <= 0) & (v <= 0) & (w <= 0))
+    det = u + v + w
+    safe = jnp.where(det == 0, 1.0, det)
+    t = (u * sz * a[kz] + v * sz * b[kz] + w * sz * c[kz]) / safe
+    hit = inside & (det != 0) & (t > t_min)
+    return TriangleHit(jnp.where(hit, t, INF), jnp.where(hit, v / safe, 0.0), jnp.where(hit, w / safe, 0.0))
+
+
 TRIANGLE_METHODS = {
     "inverse": intersect_triangle_inverse,
     "moller-trumbore": intersect_triangle_moller_trumbore,
+    "watertight": intersect_triangle_watertight,
 }
 
 

@@ -16,6 +16,7 @@ stays bounded for any ``L`` (see :func:`grid_direct_light`).
 from __future__ import annotations
 
 import dataclasses
+
 import jax
 import jax.numpy as jnp
 
@@ -279,30 +280,39 @@ def move_area_light(scene, step: Array):
     n = jnp.cross(eu, ev)
     n = n / jnp.linalg.norm(n)
     side = jnp.sqrt(jnp.maximum(lu2, lv2))
-    v = scene.triangles.vertices  # (T, 3, 3)
-    rel = v - light.corner
-    a, b, h = rel @ eu / lu2, rel @ ev / lv2, rel @ n  # (T, 3) each, the opening is [0, 1]^2
+    tri = scene.triangles
+    rel = tri.points - light.corner  # (V, 3): vertices are shared, so each moves once
+    a, b, h = rel @ eu / lu2, rel @ ev / lv2, rel @ n  # (V,) each, the opening is [0, 1]^2
     near = jnp.abs(h) <= _OPENING_BAND * side
-    emits = scene.materials.is_kind("emitter")[scene.triangles.material]  # (T,)
-    plane = near & ~emits[:, None]
+    emits_tri = scene.materials.is_kind("emitter")[tri.material]  # (T,)
+    # A vertex of an emitting triangle moves with the light (its fixture).
+    emits = jax.ops.segment_max(jnp.repeat(emits_tri, 3).astype(jnp.int32), tri.faces.reshape(-1),
+                                num_segments=tri.points.shape[0]) > 0
+    plane = near & ~emits
     on_u = plane & ((jnp.abs(a) <= _EDGE_TOL) | (jnp.abs(a - 1) <= _EDGE_TOL))  # slide along edge_u
     on_v = plane & ((jnp.abs(b) <= _EDGE_TOL) | (jnp.abs(b - 1) <= _EDGE_TOL))
 
     def clamp(d, coord, on):
         # The triangles that touch the opening's edge lines (the ceiling
         # round the hole, the fixture) bound how far those lines may slide.
-        touch = plane & jnp.any(on, axis=1)[:, None]
-        lo = jnp.min(jnp.where(touch, coord, jnp.inf))
-        hi = jnp.max(jnp.where(touch, coord, -jnp.inf)) - 1
+        corner_plane = near[tri.faces] & ~emits_tri[:, None]  # (T, 3)
+        touch = corner_plane & jnp.any(on[tri.faces], axis=1)[:, None]
+        c = coord[tri.faces]
+        lo = jnp.min(jnp.where(touch, c, jnp.inf))
+        hi = jnp.max(jnp.where(touch, c, -jnp.inf)) - 1
         return jnp.where(jnp.any(touch), jnp.clip(d, lo, hi), d)
 
     # The in-plane step in units of the edges, clamped.
     da = clamp(jnp.dot(step, eu) / lu2, a, on_u)
     db = clamp(jnp.dot(step, ev) / lv2, b, on_v)
     move = da * eu + db * ev + jnp.dot(step, n) * n  # what the light and its surface do
-    shift = (on_u[..., None] * (da * eu) + on_v[..., None] * (db * ev)
-             + emits[:, None, None] * move)
-    triangles = dataclasses.replace(scene.triangles, vertices=v + shift)
+    shift = (on_u[:, None] * (da * eu) + on_v[:, None] * (db * ev) + emits[:, None] * move)
+    triangles = dataclasses.replace(tri, points=tri.points + shift)
     moved = AreaLight(light.corner + move, eu, ev, light.power, light.nx, light.ny, light.jittered)
-    return scene.replace(triangles=triangles, area_light=moved,
+    bvh = scene.bvh
+    if bvh is not None:  # same tree, boxes round the moved vertices
+        from .accel.bvh import refit
+
+        bvh = refit(bvh, triangles.vertices)
+    return scene.replace(triangles=triangles, area_light=moved, bvh=bvh,
                          light=PointLight(moved.centre, scene.light.power))

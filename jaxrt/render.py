@@ -53,7 +53,7 @@ def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixe
     (borders included); an intersector that culls may then skip the
     primitives whose image misses the rows of the batch's pixels.
     """
-    intersector = make_intersector(settings.kernel, settings.method)
+    intersector = make_intersector(settings.kernel, settings.method, scene)
     integrator = integrators.choose(scene, settings)  # static: a diffuse scene compiles no bounce loop
     rows = None
     if in_pixel:  # two integer reductions over ids, not over positions still to be computed

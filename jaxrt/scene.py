@@ -42,27 +42,53 @@ def pytree_dataclass(cls=None, *, static: Sequence[str] = ()):
 
 @pytree_dataclass
 class Triangles:
-    """``T`` triangles.
+    """``T`` triangles as an indexed mesh: shared vertices and faces that name them.
 
     Attributes:
-      vertices: ``(T, 3, 3)`` float32, ``vertices[i, k]`` is vertex ``v_k`` of
-        triangle ``i`` in world space.
+      points: ``(V, 3)`` float32 vertex positions in world space.
+      faces: ``(T, 3)`` int32, ``faces[i, k]`` is the row of ``points`` holding
+        vertex ``v_k`` of triangle ``i``.
       material: ``(T,)`` int32 row of the material table.
+      normals: ``None``, or ``(V, 3)`` float32 unit vertex normals (smooth
+        shading, from loaded meshes); whether there are any is static.
+      uvs: ``None``, or ``(V, 2)`` float32 texture coordinates.
     """
 
-    vertices: Array
+    points: Array
+    faces: Array
     material: Array
+    normals: "Array | None" = None
+    uvs: "Array | None" = None
 
     @property
     def count(self) -> int:
-        return self.vertices.shape[0]
+        return self.faces.shape[0]
+
+    @property
+    def vertices(self) -> Array:
+        """``(T, 3, 3)``: ``vertices[i, k]`` is vertex ``v_k`` of triangle ``i`` (a gather of ``points``)."""
+        return self.points[self.faces]
 
     @property
     def normal(self) -> Array:
         """``(T, 3)`` geometric normals, ``normalize(cross(v2 - v0, v1 - v0))``."""
-        v0, v1, v2 = (self.vertices[:, k] for k in range(3))
+        v = self.vertices
+        v0, v1, v2 = (v[:, k] for k in range(3))
         n = jnp.cross(v2 - v0, v1 - v0)
         return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def index_triangles(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(T, 3, 3)`` triangle soup as ``(points (V, 3), faces (T, 3))``, equal corners shared.
+
+    Corners are merged only when all three coordinates are bit-for-bit equal,
+    so ``points[faces]`` gives back exactly ``tris``.
+    """
+    flat = np.ascontiguousarray(tris.reshape(-1, 3))
+    if not len(flat):
+        return flat.reshape(0, 3), np.zeros((0, 3), np.int64)
+    points, inverse = np.unique(flat, axis=0, return_inverse=True)
+    return points, inverse.reshape(-1, 3)
 
 
 @pytree_dataclass
@@ -151,6 +177,8 @@ class Scene:
       void: ``(3,)`` colour of a ray that leaves the scene.
       area_light: ``None``, or a :class:`jaxrt.lights.AreaLight` that replaces
         the point light for direct light (§11); whether there is one is static.
+      bvh: ``None``, or a :class:`jaxrt.accel.bvh.BVH` over the triangles
+        (built by :func:`make_scene` for large scenes; ``kernel="auto"`` uses it).
     """
 
     triangles: Triangles
@@ -160,6 +188,7 @@ class Scene:
     ambient: Array
     void: Array
     area_light: "object | None" = None
+    bvh: "object | None" = None
 
     @property
     def has_spheres(self) -> bool:
@@ -168,7 +197,7 @@ class Scene:
     @property
     def scale(self) -> float:
         """Half the extent of the geometry's bounding box (a static, host-side number)."""
-        pts = [np.asarray(self.triangles.vertices).reshape(-1, 3)]
+        pts = [np.asarray(self.triangles.points)]
         if self.has_spheres:
             c = np.asarray(self.spheres.center)
             r = np.asarray(self.spheres.radius)[:, None]
@@ -293,6 +322,11 @@ def _check_extent(tris: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> N
         )
 
 
+#: Triangle count from which :func:`make_scene` builds a BVH by default (measured:
+#: ``benchmarks/bvh.py``; below it the brute-force loop is faster on XLA:CPU).
+BVH_MIN_TRIANGLES = 1024
+
+
 def make_material(kind: str = "diffuse", albedo=(0.75, 0.75, 0.75), **params) -> dict:
     """One material row as a plain dict (validated by :func:`make_scene`).
 
@@ -345,6 +379,7 @@ def make_scene(
     *,
     triangles=None,
     triangle_material=None,
+    meshes=(),
     spheres_center=None,
     spheres_radius=None,
     spheres_material=None,
@@ -353,16 +388,23 @@ def make_scene(
     light_power=(14.0, 14.0, 14.0),
     ambient=(0.5, 0.5, 0.5),
     void=(0.0, 0.0, 0.0),
+    bvh: bool | None = None,
 ) -> Scene:
     """Validate plain Python/NumPy data and build a :class:`Scene`.
 
     Args:
       triangles: ``(T, 3, 3)`` vertices, or ``None`` for none.
       triangle_material: ``(T,)`` material row per triangle.
+      meshes: ``(mesh, material)`` pairs, a :class:`jaxrt.meshes.Mesh` (e.g.
+        from :func:`jaxrt.meshes.load_mesh`) and the material row of all its
+        faces (or a ``(F,)`` array of rows); their triangles follow
+        ``triangles``, and their vertex normals and UVs are kept.
       spheres_center, spheres_radius, spheres_material: ``(S, 3)``, ``(S,)``, ``(S,)``.
       materials: rows from :func:`make_material`.
       light_position, light_power: the point light (world units, RGB power).
       ambient: the indirect constant ``N``; ``void``: background colour.
+      bvh: build a bounding volume hierarchy over the triangles (``None``:
+        when there are at least :data:`BVH_MIN_TRIANGLES`).
 
     Raises:
       SceneError: naming the field and the fix, for NaN or infinite numbers,
@@ -402,6 +444,53 @@ def make_scene(
                 "remove it or move a vertex"
             )
     tri_mat = _ids("triangle_material", triangle_material, len(tris))
+    soup_points, soup_faces = index_triangles(tris.astype(np.float32))
+    parts = [(soup_points, soup_faces, None, None)]
+    mats = [tri_mat]
+    for j, item in enumerate(meshes):
+        from . import meshes as _meshes
+
+        try:
+            mesh, mat = item
+        except (TypeError, ValueError):
+            raise SceneError(f"meshes[{j}]: expected a (Mesh, material id) pair, got {item!r}") from None
+        if not isinstance(mesh, _meshes.Mesh):
+            raise SceneError(f"meshes[{j}]: expected a jaxrt.meshes.Mesh (from load_mesh), got {type(mesh).__name__}")
+        try:
+            mesh = _meshes.validate(mesh)
+        except _meshes.MeshError as e:
+            raise SceneError(f"meshes[{j}]: {e}") from None
+        _as_float_array(f"meshes[{j}].vertices", mesh.vertices, (3,), "repair or rescale the mesh")
+        ids = np.full(len(mesh.faces), mat) if np.ndim(mat) == 0 else np.asarray(mat)
+        ids = _ids(f"meshes[{j}] material", ids, len(mesh.faces))
+        v32 = mesh.vertices.astype(np.float32)
+        corners = v32.astype(np.float64)[mesh.faces]
+        area2 = np.linalg.norm(np.cross(corners[:, 2] - corners[:, 0], corners[:, 1] - corners[:, 0]), axis=-1)
+        flat = area2 <= 1e-12 * (np.max(np.abs(corners), axis=(1, 2)) + 1e-30) ** 2
+        faces = mesh.faces
+        if flat.any():  # real models have slivers; they can never be hit, so leave them out
+            import warnings
+
+            warnings.warn(f"meshes[{j}] ({mesh.name}): {int(flat.sum())} of {len(flat)} triangles have no "
+                          "area in float32 and are left out", stacklevel=2)
+            faces, ids = faces[~flat], ids[~flat]
+            if not len(faces):
+                raise SceneError(f"meshes[{j}] ({mesh.name}): every triangle has zero area; check its scale")
+        mats.append(ids)
+        parts.append((v32, faces, mesh.normals, mesh.uvs))
+    if len(parts) > 1:
+        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+        points = np.concatenate([p[0] for p in parts]).astype(np.float32)
+        faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets)])
+        tri_mat = np.concatenate(mats)
+        normals = uvs = None
+        if any(p[2] is not None for p in parts):  # zero rows: shade those faces flat
+            normals = np.concatenate([p[2] if p[2] is not None else np.zeros((len(p[0]), 3)) for p in parts])
+        if any(p[3] is not None for p in parts):
+            uvs = np.concatenate([p[3] if p[3] is not None else np.zeros((len(p[0]), 2)) for p in parts])
+        tris = points.astype(np.float64)[faces]
+    else:
+        points, faces, normals, uvs = soup_points, soup_faces, None, None
 
     centers = _as_float_array(
         "spheres_center", np.zeros((0, 3)) if spheres_center is None else spheres_center, (3,),
@@ -424,8 +513,10 @@ def make_scene(
 
     f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
     i32 = lambda x: jnp.asarray(np.asarray(x, np.int32))  # noqa: E731
-    return Scene(
-        triangles=Triangles(vertices=f32(tris), material=i32(tri_mat)),
+    scene = Scene(
+        triangles=Triangles(points=f32(points), faces=i32(faces), material=i32(tri_mat),
+                            normals=None if normals is None else f32(normals),
+                            uvs=None if uvs is None else f32(uvs)),
         spheres=Spheres(center=f32(centers), radius=f32(radii), material=i32(sph_mat)),
         materials=Materials(params={k: f32(v) for k, v in params.items()}, kinds=kinds),
         light=PointLight(
@@ -435,3 +526,10 @@ def make_scene(
         ambient=f32(_vec3("ambient", ambient, nonnegative=True)),
         void=f32(_vec3("void", void, nonnegative=True)),
     )
+    if bvh is None:
+        bvh = len(faces) >= BVH_MIN_TRIANGLES
+    if bvh and len(faces):
+        from .accel.bvh import build
+
+        scene = scene.replace(bvh=build(points[faces]))
+    return scene

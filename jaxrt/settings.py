@@ -16,7 +16,7 @@ from .antialias import AntiAliasing, parse_aa
 from .scene import SceneError
 
 SHADINGS = ("flat", "direct")
-METHODS = ("inverse", "moller-trumbore")
+METHODS = ("inverse", "moller-trumbore", "watertight")
 MODELS = ("report", "physical")
 BRANCHINGS = ("tree", "stochastic")
 MAX_SPP = 1 << 16
@@ -37,10 +37,14 @@ class Settings:
       shading: ``"flat"`` (closest-primitive colour, fig. 2) or ``"direct"``
         (eq. 4-5).
       shadows: trace shadow rays (§4.2).
-      method: triangle test, ``"inverse"`` (§1) or ``"moller-trumbore"`` (§6).
-      kernel: the intersector, a name from :data:`jaxrt.accel.REGISTRY`:
-        ``"fast"`` (brute force, fast on XLA:CPU) or ``"plain"`` (vmap of the
-        one-ray reference functions).
+      method: triangle test, ``"inverse"`` (§1), ``"moller-trumbore"`` (§6) or
+        ``"watertight"`` (edge functions that leave no crack on shared edges;
+        for loaded meshes).
+      kernel: the intersector, ``"auto"`` (the scene's BVH when it has one,
+        else brute force) or a name from :data:`jaxrt.accel.REGISTRY`:
+        ``"fast"`` (brute force, fast on XLA:CPU), ``"bvh"`` (the scene's
+        bounding volume hierarchy) or ``"plain"`` (vmap of the one-ray
+        reference functions).
       chunk_size: pixels traced together (rounded down to a multiple of 64, at least 64); bounds peak memory.
       model: ``"report"`` (the report's formulas, approximations included) or
         ``"physical"`` (Lambert ``rho / pi``, exact Fresnel).
@@ -67,7 +71,7 @@ class Settings:
     shading: str = "direct"
     shadows: bool = True
     method: str = "moller-trumbore"
-    kernel: str = "fast"
+    kernel: str = "auto"
     chunk_size: int = 1 << 16
     model: str = "report"
     max_bounces: int = 10
@@ -83,7 +87,7 @@ class Settings:
         from . import accel, integrators
 
         # Read the registries now, not at import: a kind registered later is accepted.
-        KERNELS = tuple(accel.REGISTRY)
+        KERNELS = ("auto",) + tuple(accel.REGISTRY)
         NAMES = ("auto",) + tuple(integrators.REGISTRY)
 
         object.__setattr__(self, "aa", parse_aa(self.aa))  # one hashable form for the cache key

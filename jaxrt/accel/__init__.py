@@ -38,6 +38,7 @@ from .._types import Array
 from ..geometry import Hit
 from ..vec import V3
 from .brute import BruteForce
+from .bvh import BVHIntersector
 from .reference import Reference
 
 #: Capabilities an intersector may declare (see the module docstring).
@@ -56,14 +57,21 @@ class Intersector(Protocol):
 
 
 #: Intersector classes by the name ``Settings.kernel`` takes; each is built with the triangle method.
-REGISTRY: dict[str, type] = {"fast": BruteForce, "plain": Reference}
+REGISTRY: dict[str, type] = {"fast": BruteForce, "bvh": BVHIntersector, "plain": Reference}
 
-#: Names ``Settings.kernel`` accepts.
-KERNELS = tuple(REGISTRY)
+#: Names ``Settings.kernel`` accepts: ``"auto"`` and the registry's.
+KERNELS = ("auto",) + tuple(REGISTRY)
 
 
-def make_intersector(kernel: str = "fast", method: str = "moller-trumbore") -> Intersector:
-    """The intersector named ``kernel`` for triangle ``method`` (what ``Settings.kernel`` names)."""
+def make_intersector(kernel: str = "auto", method: str = "moller-trumbore", scene=None) -> Intersector:
+    """The intersector named ``kernel`` for triangle ``method`` (what ``Settings.kernel`` names).
+
+    ``"auto"`` is ``"bvh"`` for a ``scene`` that carries a hierarchy
+    (:func:`jaxrt.scene.make_scene` builds one from
+    :data:`jaxrt.scene.BVH_MIN_TRIANGLES` triangles on) and ``"fast"`` otherwise.
+    """
+    if kernel == "auto":
+        kernel = "bvh" if getattr(scene, "bvh", None) is not None else "fast"
     try:
         cls = REGISTRY[kernel]
     except KeyError:
@@ -71,4 +79,4 @@ def make_intersector(kernel: str = "fast", method: str = "moller-trumbore") -> I
     return cls(method)
 
 
-__all__ = ["BruteForce", "CAPABILITIES", "Intersector", "KERNELS", "REGISTRY", "Reference", "make_intersector"]
+__all__ = ["BVHIntersector", "BruteForce", "CAPABILITIES", "Intersector", "KERNELS", "REGISTRY", "Reference", "make_intersector"]

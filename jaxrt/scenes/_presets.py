@@ -58,6 +58,7 @@ def cornell_scene(
     void=(0.0, 0.0, 0.0),
     area_light: tuple[int, int, bool] | None = None,
     closed: bool = False,
+    meshes=(),
 ) -> Scene:
     """The course Cornell box (30 triangles), optionally all-white and with the fig. 15 spheres.
 
@@ -68,7 +69,9 @@ def cornell_scene(
     and lights the box through the opening with an ``nx x ny`` grid of the
     lab's total power. ``closed`` is §12's final room: walls, floor and
     ceiling extended past the camera and a front wall behind it, and a light
-    fixture hanging around the opening.
+    fixture hanging around the opening. ``meshes`` are ``(mesh, material)``
+    pairs (a :class:`jaxrt.meshes.Mesh` in the box's world units, a
+    :func:`make_material` row) added to the box.
     """
     palette = dict(COLOURS, **(colours or {}))
     overrides = dict(materials or {})
@@ -117,9 +120,14 @@ def cornell_scene(
         centers = [s["center"] for s in SPHERES]
         radii = [s["radius"] for s in SPHERES]
         sph_mat = np.asarray([material_id(s["name"], s["colour"]) for s in SPHERES])
+    mesh_rows = []
+    for mesh, material in meshes:
+        mesh_rows.append((mesh, len(rows)))
+        rows.append(material)
     scene = make_scene(
         triangles=tris,
         triangle_material=tri_mat,
+        meshes=mesh_rows,
         spheres_center=centers,
         spheres_radius=radii,
         spheres_material=sph_mat,

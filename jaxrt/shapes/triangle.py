@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._types import Array
-from ..geometry import EDGE_EPS
+from ..geometry import EDGE_EPS, edge_function
 from ..vec import V3, dot
 from . import Rays, row3
 
@@ -76,10 +76,6 @@ def mt_table(v: Array, origin: Array | None) -> Array:
     )
 
 
-#: Barycentric slack of the edge test. Neighbouring triangles compute ``u, v``
-#: in different frames, so a ray through a shared edge can round to "outside"
-#: in both and leave a crack (camera rays of a square image run exactly along
-#: the Cornell box's diagonals). 2**-17 of an edge (about 1e-5 world units in
 # ``EDGE_EPS`` (:mod:`jaxrt.geometry`, the one definition): barycentric slack of
 # the edge test. Neighbouring triangles compute ``u, v`` in different frames, so
 # a ray through a shared edge can round to "outside" in both and leave a crack
@@ -137,6 +133,44 @@ def mt_test(row, r: Rays, shared: bool):
     return t, inside(u, v)
 
 
+def wt_table(v: Array, origin: Array | None) -> Array:
+    """The watertight test (:func:`jaxrt.geometry.intersect_triangle_watertight`): the corners,
+    relative to the rays' shared origin when there is one."""
+    if origin is not None:
+        v = v - origin
+    return v.reshape(-1, 9)
+
+
+def _pick(c: V3, k):
+    """Component ``k (N,)`` (0, 1 or 2) of each ray's ``c``."""
+    return jnp.where(k == 0, c.x, jnp.where(k == 1, c.y, c.z))
+
+
+def wt_test(row, r: Rays, shared: bool):
+    d = r.d
+    ad = V3(jnp.abs(d.x), jnp.abs(d.y), jnp.abs(d.z))
+    kz = jnp.where((ad.x >= ad.y) & (ad.x >= ad.z), 0, jnp.where(ad.y >= ad.z, 1, 2))
+    kx = jnp.where(kz == 2, 0, kz + 1)
+    ky = jnp.where(kx == 2, 0, kx + 1)
+    dz = _pick(d, kz)
+    sx, sy, sz = _pick(d, kx) / dz, _pick(d, ky) / dz, 1.0 / dz
+    corners = []
+    for k in (0, 3, 6):
+        p = row3(row, k)
+        if not shared:
+            p = p - V3(r.ox, r.oy, r.oz)
+        pz = _pick(p, kz)
+        corners.append((_pick(p, kx) - sx * pz, _pick(p, ky) - sy * pz, sz * pz))
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = corners
+    u = edge_function(bx, by, cx, cy)
+    v = edge_function(cx, cy, ax, ay)
+    w = edge_function(ax, ay, bx, by)
+    same = ((u >= 0) & (v >= 0) & (w >= 0)) | ((u <= 0) & (v <= 0) & (w <= 0))
+    det = u + v + w
+    t = (u * az + v * bz + w * cz) / det
+    return t, same & (det != 0)
+
+
 #: Per-triangle tables and per-ray tests by method name.
-TABLES = {"inverse": inverse_table, "moller-trumbore": mt_table}
-TESTS = {"inverse": inverse_test, "moller-trumbore": mt_test}
+TABLES = {"inverse": inverse_table, "moller-trumbore": mt_table, "watertight": wt_table}
+TESTS = {"inverse": inverse_test, "moller-trumbore": mt_test, "watertight": wt_test}
