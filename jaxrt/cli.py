@@ -6,6 +6,7 @@
                  [--method inverse|moller-trumbore] [--seed N]
                  [--aa none|uniform|jittered:N|adaptive:D] [--exposure STOPS]
                  [--aov depth,normal,albedo,position]
+                 [--coordinator HOST:PORT --num-processes N --process-id I | --distributed]
 
 Bad arguments give one line naming the problem and the fix, exit status 2,
 and no traceback, before any rendering work (``docs/reliability.md`` lists
@@ -65,6 +66,19 @@ def _fraction(name):
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
         if not 0.0 <= value <= 1.0:
             raise argparse.ArgumentTypeError(f"{name} must be between 0 and 1, got {value}")
+        return value
+
+    return parse
+
+
+def _seconds(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number of seconds, got {text!r}") from None
+        if not math.isfinite(value) or not 1.0 <= value <= 86400.0:
+            raise argparse.ArgumentTypeError(f"{name} must be between 1 and 86400 seconds, got {text}")
         return value
 
     return parse
@@ -159,6 +173,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--frames", type=_positive_int("--frames"), default=None,
                    help="render a fly-through of N frames (the camera moves as in figs 3-6): "
                         "numbered files, or one animated .gif")
+    d = r.add_argument_group("several processes or hosts (docs/distributed.md)")
+    d.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="render over several processes: process 0's address and a free port, the same for all")
+    d.add_argument("--num-processes", type=_positive_int("--num-processes"), default=None, metavar="N",
+                   help="how many processes take part (with --coordinator)")
+    d.add_argument("--process-id", type=_nonnegative_int("--process-id"), default=None, metavar="I",
+                   help="this process's number, 0 to N-1; process 0 writes the file (with --coordinator)")
+    d.add_argument("--distributed", action="store_true",
+                   help="join a cluster JAX detects (srun under SLURM, mpirun under Open MPI) without the three above")
+    d.add_argument("--peer-timeout", type=_seconds("--peer-timeout"), default=None, metavar="SECONDS",
+                   help="stop when another process gives no sign of life for this long (default 30)")
     r.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     r.add_argument("--no-cache", action="store_true", help="do not use the persistent compilation cache")
     return parser
@@ -214,12 +239,52 @@ def host_device_limit() -> int:
     return max(1, min(os.cpu_count() or 1, MAX_HOST_DEVICES))
 
 
+def distributed_requested(args) -> bool:
+    """Whether the flags ask for a render over several processes."""
+    return bool(args.distributed or args.coordinator or args.num_processes is not None or args.process_id is not None)
+
+
+def _check_distributed_flags(args) -> None:
+    """``--coordinator``, ``--num-processes``, ``--process-id``, ``--distributed``: complete and consistent."""
+    from .distributed import DistributedError, parse_address
+
+    given = [f for f, v in (("--num-processes", args.num_processes), ("--process-id", args.process_id)) if v is not None]
+    if args.coordinator is None:
+        if given:
+            raise _UsageError(
+                f"{given[0]}: needs --coordinator HOST:PORT (process 0's address) with --num-processes and "
+                "--process-id; or drop them and use --distributed under SLURM or Open MPI")
+        if args.peer_timeout is not None and not args.distributed:
+            warn("--peer-timeout has no effect on a single-process render; it is for --coordinator or --distributed")
+        return
+    if args.distributed:
+        raise _UsageError("--distributed: detects the cluster itself; drop it when giving --coordinator, "
+                          "--num-processes and --process-id")
+    try:
+        parse_address(args.coordinator)
+    except DistributedError as e:
+        raise _UsageError(str(e)) from None
+    missing = [f for f, v in (("--num-processes", args.num_processes), ("--process-id", args.process_id)) if v is None]
+    if missing:
+        raise _UsageError(f"--coordinator: give {' and '.join(missing)} too (every process the same "
+                          "--num-processes N and its own --process-id, 0 to N-1)")
+    if args.process_id >= args.num_processes:
+        raise _UsageError(f"--process-id: {args.process_id} is out of range for --num-processes "
+                          f"{args.num_processes}; give 0 to {args.num_processes - 1}")
+
+
 def _check_before_work(args) -> None:
-    """Every check that needs no JAX: paths, size, memory, flag combinations."""
+    """Every check that needs no JAX: paths, size, memory, flag combinations.
+
+    Over several processes the output is checked by process 0 alone once
+    they have met (:func:`_render_distributed`): other hosts may not see its
+    folder."""
     from . import io
     from ._memory import check_fits
     from .camera import check_size
     from .scenes import default_size
+
+    _check_distributed_flags(args)
 
     animation = bool(args.frames) and args.out.lower().endswith(".gif")
     fmt = ".gif" if animation else io.image_format(args.out)  # fail before any work
@@ -241,13 +306,22 @@ def _check_before_work(args) -> None:
     args.width = w0 if args.width is None else args.width
     args.height = h0 if args.height is None else args.height
     check_size(args.width, args.height)
-    targets = [args.out] if not args.frames or animation else io.frame_paths(args.out, args.frames)
-    if args.aov and fmt != ".exr":
-        targets += list(aov_paths(args.out, args.aov).values())
-    for target in targets:
-        io.check_writable(target)
+    if not distributed_requested(args):
+        for target in output_targets(args):
+            io.check_writable(target)
     channels = sum(1 if n == "depth" else 3 for n in args.aov or ())
     check_fits(args.width, args.height, fmt=fmt, frames=args.frames or 1, channels=channels)
+
+
+def output_targets(args) -> list:
+    """Every file the render will write."""
+    from . import io
+
+    animation = bool(args.frames) and args.out.lower().endswith(".gif")
+    targets = [args.out] if not args.frames or animation else io.frame_paths(args.out, args.frames)
+    if args.aov and io.image_format(args.out) != ".exr":
+        targets += list(aov_paths(args.out, args.aov).values())
+    return targets
 
 
 def _settings(args, preset):
@@ -304,6 +378,17 @@ def _render(args) -> int:
     _check_before_work(args)
     if args.devices:
         _request_host_devices(args.devices)
+    cluster = None
+    if distributed_requested(args):
+        from . import distributed
+
+        try:
+            cluster = distributed.initialize(
+                args.coordinator, args.num_processes, args.process_id,
+                peer_timeout=args.peer_timeout or distributed.PEER_TIMEOUT)
+        except distributed.DistributedError as e:
+            raise _UsageError(str(e)) from None
+        distributed.Watchdog(cluster).start()  # from here a peer that goes quiet stops this process
     from ._cache import enable_compilation_cache
 
     if not args.no_cache:
@@ -319,6 +404,8 @@ def _render(args) -> int:
         warn(message)
     import jax
 
+    if cluster is not None:
+        return _render_distributed(args, preset, settings, cluster)
     if args.frames:
         return _render_frames(args, preset, settings)
     devices = None
@@ -340,15 +427,102 @@ def _render(args) -> int:
         from .aov import render_aovs
 
         aovs = render_aovs(preset.scene, preset.camera, args.aov)
-    if aovs and io.image_format(args.out) == ".exr":
-        path = io.save_layers(args.out, {"RGB": image, **aovs})
-        extra = f" (layers {', '.join(aovs)})"
-    else:
-        path = io.save_image(args.out, image, exposure=args.exposure)
-        written = [io.save_layers(p, {n: aovs[n]}) for n, p in aov_paths(args.out, aovs).items()]
-        extra = f" and {', '.join(map(str, written))}" if written else ""
+    path, extra = _write(args, image, aovs)
     print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}{extra}", file=sys.stderr)
     return 0
+
+
+#: Flags that may differ between the processes of one render (the rest must match).
+LOCAL_FLAGS = {"out", "devices", "process_id", "no_progress", "no_cache", "peer_timeout", "command", "version"}
+
+
+def _render_distributed(args, preset, settings, cluster) -> int:
+    """One frame, or ``--frames``, over every process; process 0 writes the file(s)."""
+    import jax
+
+    from . import distributed, io
+    from ._memory import FRAME_BATCH_PIXELS
+    from .parallel import RenderInterrupted
+
+    config = {"--" + k.replace("_", "-"): (list(v) if isinstance(v, tuple) else v)
+              for k, v in sorted(vars(args).items()) if k not in LOCAL_FLAGS}
+    config.update({"settings": repr(settings), "scene and camera": distributed.fingerprint(preset.scene, preset.camera),
+                   "jaxrt version": version(), "jax version": jax.__version__})
+    problem = None
+    if cluster.is_main:
+        try:
+            for target in output_targets(args):
+                io.check_writable(target)
+        except io.ImageIOError as e:
+            problem = str(e)
+    try:
+        distributed.check_same(cluster, config, problem)
+    except distributed.DistributedError as e:
+        cluster.watchdog.stop()
+        raise _UsageError(str(e)) from None
+    show = not args.no_progress
+    if show:
+        cluster.log(f"joined at {cluster.coordinator}; settings agree with process 0")
+    devices = None
+    if args.devices:
+        devices = jax.local_devices()[: args.devices]
+    start = time.perf_counter()
+    try:
+        if args.frames:
+            cameras = fly_through(preset.camera, args.frames)
+            # The single-process batch size: vmap's batch size is part of the program and, with
+            # anti-aliasing, changes the last bit of some pixels, so every process keeps it.
+            batch = max(1, min(len(cameras), FRAME_BATCH_PIXELS // (args.width * args.height)))
+            frames = distributed.render_frames(preset.scene, cameras, settings, cluster, seed=args.seed,
+                                               batch=batch, progress=show)
+        else:
+            image = distributed.render_frame(preset.scene, preset.camera, settings, cluster,
+                                             tile_size=args.tile_size or DEFAULT_TILE, progress=show,
+                                             seed=args.seed, devices=devices)
+    except (KeyboardInterrupt, RenderInterrupted):
+        print(f"jaxrt: interrupted ({cluster.name}); a render over several processes writes no partial frame",
+              file=sys.stderr, flush=True)
+        os._exit(130)  # the others stop when they miss this process
+    cluster.watchdog.stop()  # every process took part in the last gather: all alive up to here
+    seconds = time.perf_counter() - start
+    moved = sum(b for _, b, _ in cluster.gathers)
+    gathering = sum(t for _, _, t in cluster.gathers)
+    summary = (f"{cluster.name}: {seconds:.2f} s ({gathering:.2f} s gathering {moved / 1e6:.2f} MB)")
+    if not cluster.is_main:
+        if show:
+            cluster.log(f"done in {summary.split(': ', 1)[1]}; process 0 writes {args.out}")
+        return 0
+    if args.frames:
+        if args.out.lower().endswith(".gif"):
+            written = [io.save_animation(args.out, frames, exposure=args.exposure)]
+        else:
+            written = [io.save_image(p, f, exposure=args.exposure)
+                       for p, f in zip(io.frame_paths(args.out, len(frames)), frames)]
+        print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} over "
+              f"{cluster.num_processes} processes in {seconds:.2f} s -> {written[0]}"
+              f"{' ...' if len(written) > 1 else ''}", file=sys.stderr)
+        return 0
+    aovs = {}
+    if args.aov:
+        from .aov import render_aovs
+
+        aovs = render_aovs(preset.scene, preset.camera, args.aov)
+    path, extra = _write(args, image, aovs)
+    print(f"{preset.name}: {args.width}x{args.height} over {cluster.num_processes} processes in "
+          f"{seconds:.2f} s ({gathering:.2f} s gathering {moved / 1e6:.2f} MB) -> {path}{extra}", file=sys.stderr)
+    return 0
+
+
+def _write(args, image, aovs):
+    """The frame (and AOVs: layers of an .exr, else files beside it); ``(path, description of extras)``."""
+    from . import io
+
+    if aovs and io.image_format(args.out) == ".exr":
+        path = io.save_layers(args.out, {"RGB": image, **aovs})
+        return path, f" (layers {', '.join(aovs)})"
+    path = io.save_image(args.out, image, exposure=args.exposure)
+    written = [io.save_layers(p, {n: aovs[n]}) for n, p in aov_paths(args.out, aovs).items()]
+    return path, f" and {', '.join(map(str, written))}" if written else ""
 
 
 def _save_partial(args, stop) -> int:

@@ -187,10 +187,7 @@ def render_tiles(
         return _antialias_tiles(scene, camera, settings, frame, seed, devices, progress)
     devices = list(devices) if devices else jax.devices()[:1]
     n = camera.width * camera.height
-    # Tile k holds pixels k, k + T, k + 2T, ... (dealt like cards), so every
-    # tile gets its share of the costly regions; at least one tile a device.
-    n_tiles = min(n, max(math.ceil(n / min(tile_size, n)), len(devices)))
-    tile_size = aligned(math.ceil(n / n_tiles))  # a whole number of chunk steps, as in chunked
+    n_tiles, tile_size = tile_plan(n, tile_size, len(devices))
     show = True if progress is None else progress
     out = np.zeros((tile_size, n_tiles, 3), np.float32)  # [j, k]: pixel k + T j
     done = np.zeros((tile_size, n_tiles), bool)
@@ -214,6 +211,15 @@ def render_tiles(
         if not _work_queue(n_tiles, devices, run, collect, bar):
             raise RenderInterrupted(image(out), image(done))
     return image(out)
+
+
+def tile_plan(n: int, tile_size: int, n_devices: int) -> tuple[int, int]:
+    """``(n_tiles, tile_size)`` for ``n`` pixels: tile ``k`` of ``T`` holds pixels ``k, k + T, ...``
+    (dealt like cards, so every tile gets its share of the costly regions), at
+    least one tile a device, each a whole number of chunk steps (as in
+    ``chunked``), so a pixel's colour never depends on its tile."""
+    n_tiles = min(n, max(math.ceil(n / min(tile_size, n)), n_devices))
+    return n_tiles, aligned(math.ceil(n / n_tiles))
 
 
 #: ``progress=None`` shows a bar only for work still running after this many seconds.
@@ -251,7 +257,7 @@ class _progress:
         return False
 
 
-def _work_queue(n_jobs: int, devices, run, collect, bar) -> bool:
+def _work_queue(n_jobs: int, devices, run, collect, bar, jobs=None) -> bool:
     """Jobs ``0 .. n_jobs - 1`` on ``devices``: the report's work queue (§12.2).
 
     One thread per device takes the next job as soon as it is free (on the
@@ -262,13 +268,17 @@ def _work_queue(n_jobs: int, devices, run, collect, bar) -> bool:
     change its result (one executable for all), so neither does the device
     count. Returns ``False`` after Ctrl-C: the jobs in flight are finished
     and collected first (a second Ctrl-C skips them). An error in a job is
-    raised here.
+    raised here. ``jobs``, if given, are the job numbers to run instead of
+    ``range(n_jobs)`` (a process's share of a frame dealt over several,
+    :mod:`jaxrt.distributed`).
     """
     import queue
     import threading
 
+    jobs = range(n_jobs) if jobs is None else list(jobs)
+    n_jobs = len(jobs)
     todo: queue.SimpleQueue = queue.SimpleQueue()
-    for k in range(n_jobs):
+    for k in jobs:
         todo.put(k)
     results: queue.SimpleQueue = queue.SimpleQueue()
     stop = threading.Event()
