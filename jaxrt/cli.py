@@ -485,12 +485,13 @@ def _render_distributed(args, preset, settings, cluster) -> int:
         os._exit(130)  # the others stop when they miss this process
     cluster.watchdog.stop()  # every process took part in the last gather: all alive up to here
     seconds = time.perf_counter() - start
-    moved = sum(b for _, b, _ in cluster.gathers)
-    gathering = sum(t for _, _, t in cluster.gathers)
-    summary = (f"{cluster.name}: {seconds:.2f} s ({gathering:.2f} s gathering {moved / 1e6:.2f} MB)")
+    moved = sum(g[1] for g in cluster.gathers)
+    gathering = sum(g[3] for g in cluster.gathers)
+    waiting = sum(g[2] for g in cluster.gathers)
     if not cluster.is_main:
         if show:
-            cluster.log(f"done in {summary.split(': ', 1)[1]}; process 0 writes {args.out}")
+            cluster.log(f"done in {seconds:.2f} s ({waiting:.2f} s waiting for the others, {gathering:.2f} s "
+                        f"gathering {moved / 1e6:.2f} MB); process 0 writes {args.out}")
         return 0
     if args.frames:
         if args.out.lower().endswith(".gif"):

@@ -75,10 +75,12 @@ class Cluster:
     client: object  # jax's coordination client: key-value store and barriers
     coordinator: str
     peer_timeout: float = PEER_TIMEOUT
-    #: Per gather: ``(phase, bytes received by this process, seconds)``; per phase, seconds rendering.
+    #: Per gather: ``(phase, bytes received by this process, seconds waiting for the slowest process,
+    #: seconds moving the data)``; per phase, seconds rendering this process's share.
     gathers: list = dataclasses.field(default_factory=list)
     render_seconds: dict = dataclasses.field(default_factory=dict)
     watchdog: "Watchdog | None" = None
+    n_gathers: int = 0
 
     @property
     def is_main(self) -> bool:
@@ -389,12 +391,20 @@ def gather(cluster: Cluster, phase: str, block: np.ndarray) -> np.ndarray:
     from jax.experimental import multihost_utils
 
     start = time.perf_counter()
+    cluster.n_gathers += 1
+    try:  # first wait for the slowest process, so the gather's own time is the transfer
+        cluster.client.wait_at_barrier(f"jaxrt/gather/{cluster.n_gathers}", 24 * 3600 * 1000)
+    except Exception as e:  # noqa: BLE001
+        fail(cluster, f"the {phase} gather's barrier failed ({str(e).strip().splitlines()[0][:200]}); "
+                      "another process probably died")
+    ready = time.perf_counter()
     try:
         out = np.asarray(multihost_utils.process_allgather(np.ascontiguousarray(block)))
     except Exception as e:  # noqa: BLE001  (gloo's error arrives as a ValueError or a JaxRuntimeError)
         fail(cluster, f"the {phase} gather failed ({str(e).strip().splitlines()[0][:200]}); "
                       "another process probably died")
-    cluster.gathers.append((phase, block.nbytes * (cluster.num_processes - 1), time.perf_counter() - start))
+    cluster.gathers.append((phase, block.nbytes * (cluster.num_processes - 1), ready - start,
+                            time.perf_counter() - ready))
     return out
 
 

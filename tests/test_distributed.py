@@ -101,12 +101,13 @@ def test_every_process_count_gives_the_single_process_image_bit_for_bit(tmp_path
 
 def test_frames_are_dealt_over_processes_and_match_one_process(tmp_path):
     out = tmp_path / "fly.npy"
-    codes, errs = finish(start(2, out, tmp_path, extra=["--frames", "3"]), tmp_path)
+    # Without anti-aliasing: the vmapped frame program is the costliest compile of this file.
+    codes, errs = finish(start(2, out, tmp_path, extra=["--frames", "3", "--aa", "none"]), tmp_path)
     assert codes == [0, 0], errs
     p = jaxrt.get_preset("fig14", SIZE, SIZE)
-    s = p.settings.replace(aa="jittered:4")
     cams = cli.fly_through(p.camera, 3)
-    one = np.asarray(jaxrt.parallel.render_batch(p.scene, jaxrt.parallel.stack_cameras(cams), s, 0))
+    # What `jaxrt render --frames 3` computes in one process: one vmapped batch of the 3 frames.
+    one = np.asarray(jaxrt.parallel.render_batch(p.scene, jaxrt.parallel.stack_cameras(cams), p.settings, 0))
     paths = jaxrt.io.frame_paths(out, 3)
     for k, path in enumerate(paths):  # frames 0 and 2 from process 0, frame 1 from process 1
         np.testing.assert_array_equal(np.load(path), one[k])
