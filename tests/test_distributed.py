@@ -101,10 +101,12 @@ def test_every_process_count_gives_the_single_process_image_bit_for_bit(tmp_path
 
 def test_frames_are_dealt_over_processes_and_match_one_process(tmp_path):
     out = tmp_path / "fly.npy"
-    # Without anti-aliasing: the vmapped frame program is the costliest compile of this file.
-    codes, errs = finish(start(2, out, tmp_path, extra=["--frames", "3", "--aa", "none"]), tmp_path)
+    # fig02 without anti-aliasing: the vmapped frame program is this file's costliest compile,
+    # and fig02's (flat colours) about half of fig14's (benchmarks/results/compile_times_*).
+    codes, errs = finish(start(2, out, tmp_path, extra=["--frames", "3", "--scene", "fig02", "--aa", "none"]), tmp_path)
     assert codes == [0, 0], errs
-    p = jaxrt.get_preset("fig14", SIZE, SIZE)
+    assert "3 frames of 32x32 over 2 processes" in errs[0], errs[0]
+    p = jaxrt.get_preset("fig02", SIZE, SIZE)
     cams = cli.fly_through(p.camera, 3)
     # What `jaxrt render --frames 3` computes in one process: one vmapped batch of the 3 frames.
     one = np.asarray(jaxrt.parallel.render_batch(p.scene, jaxrt.parallel.stack_cameras(cams), p.settings, 0))
