@@ -139,6 +139,7 @@ class AntiAliasing:
 
     @property
     def enabled(self) -> bool:
+        """Whether any supersampling happens (``scheme != "none"``)."""
         return self.scheme != "none"
 
     @property

@@ -47,14 +47,17 @@ class Camera:
 
     @property
     def right(self) -> Array:
+        """``(3,)`` the camera's right axis in world space (column 0 of ``R``)."""
         return self.rotation[:, 0]
 
     @property
     def down(self) -> Array:
+        """``(3,)`` the camera's down axis in world space (column 1 of ``R``; +y is down)."""
         return self.rotation[:, 1]
 
     @property
     def forward(self) -> Array:
+        """``(3,)`` the viewing direction in world space (column 2 of ``R``)."""
         return self.rotation[:, 2]
 
     @property

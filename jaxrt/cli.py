@@ -107,6 +107,9 @@ def _aov_list(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``jaxrt`` argument parser (subcommands ``scenes``, ``integrators``, ``render``).
+
+    The site's command-line reference is generated from it."""
     parser = _Parser(prog="jaxrt", description="A functional raytracer in JAX.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
@@ -487,6 +490,10 @@ def version_line() -> str:
 
 
 def main(argv=None) -> int:
+    """Run the ``jaxrt`` command with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    0 on success, 2 for bad arguments (one line on stderr naming the flag and the
+    fix), 130 after Ctrl-C (the finished part saved beside the output)."""
     from .io import ImageIOError
     from .scene import SceneError
 

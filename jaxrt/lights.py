@@ -51,10 +51,12 @@ class AreaLight:
 
     @property
     def count(self) -> int:
+        """Number of point lights in the grid, ``nx * ny`` (static)."""
         return self.nx * self.ny
 
     @property
     def centre(self) -> Array:
+        """``(3,)`` the centre of the rectangle."""
         return self.corner + 0.5 * (self.edge_u + self.edge_v)
 
 

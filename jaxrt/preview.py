@@ -598,6 +598,7 @@ class Explorer:
         return ui
 
     def close(self) -> None:
+        """Close the off-screen plotter (frees its GL context)."""
         if self._plotter is not None:
             self._plotter.close()
             self._plotter = None

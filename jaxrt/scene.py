@@ -55,6 +55,7 @@ class Triangles:
 
     @property
     def count(self) -> int:
+        """Number of triangles ``T`` (static)."""
         return self.vertices.shape[0]
 
     @property
@@ -75,6 +76,7 @@ class Spheres:
 
     @property
     def count(self) -> int:
+        """Number of spheres ``S`` (static)."""
         return self.center.shape[0]
 
 
@@ -95,6 +97,7 @@ class Materials:
 
     @property
     def count(self) -> int:
+        """Number of material rows ``M`` (static)."""
         return len(self.kinds)
 
     # The report's parameters by name (every registered kind's parameter is in ``params``).
@@ -163,6 +166,7 @@ class Scene:
 
     @property
     def has_spheres(self) -> bool:
+        """Whether the scene has any sphere (static: no sphere test is compiled without)."""
         return self.spheres.count > 0
 
     @property
@@ -177,6 +181,7 @@ class Scene:
         return float(np.max(pts.max(0) - pts.min(0)) / 2) if len(pts) else 1.0
 
     def replace(self, **changes) -> "Scene":
+        """A copy with some fields replaced (``scene.replace(light=...)``); the scene is frozen."""
         return dataclasses.replace(self, **changes)
 
 

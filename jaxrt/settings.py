@@ -117,6 +117,7 @@ class Settings:
             object.__setattr__(self, name, float(value))
 
     def replace(self, **changes) -> "Settings":
+        """A copy with some fields replaced, validated like the constructor."""
         return dataclasses.replace(self, **changes)
 
 

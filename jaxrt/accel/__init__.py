@@ -50,9 +50,15 @@ class Intersector(Protocol):
     name: str
     capabilities: frozenset
 
-    def closest(self, scene, o: V3, d: V3, rows=None) -> Hit: ...
+    def closest(self, scene, o: V3, d: V3, rows=None) -> Hit:
+        """The closest hit of rays ``o + t d``: ``Hit(t, prim)`` of ``(N,)``, ``t = inf`` and
+        ``prim = -1`` on a miss. ``rows``: optional culling hint (camera rows), ignorable."""
+        ...
 
-    def occluded(self, scene, o: V3, d: V3, t_max: Array, viewer=None) -> Array: ...
+    def occluded(self, scene, o: V3, d: V3, t_max: Array, viewer=None) -> Array:
+        """``(N,)`` bool: whether anything lies on the open segments ``o + t d``, ``0 < t < t_max``
+        (shadow rays). ``viewer``: optional culling hint (the camera position), ignorable."""
+        ...
 
 
 #: Intersector classes by the name ``Settings.kernel`` takes; each is built with the triangle method.

@@ -155,6 +155,12 @@ def _sphere_functions(row, o, rect):
 
 
 def rect_candidates(scene, o, rect):
+    """Candidate words ``(W, P)`` uint32: bit ``k`` set where primitive ``k`` may block a segment
+    from point ``o[p]`` to the light parallelogram ``rect = (corner, edge_u, edge_v)``.
+
+    A conservative test of each primitive's box against each point's cone over
+    the light, done once per shaded point; :func:`rect_occlusion` then tests only
+    the candidates."""
     tri, sph = _rect_tables(scene, rect)
     lo, hi = _point_box(o, rect)
     # The largest |coordinate| of each point's box (and below, of each
@@ -224,6 +230,9 @@ def _bit(words, j):
 
 
 def rect_occlusion(scene, o, rect, u, v, candidates):
+    """``(P, L)`` bool: whether the segment from ``o[p]`` to light point ``corner + u[p, l] edge_u
+    + v[p, l] edge_v`` is blocked, testing only the primitives set in ``candidates``
+    (:func:`rect_candidates`)."""
     corner, eu, ev = rect
     P, L = u.shape
     tri, sph = _rect_tables(scene, rect)

@@ -34,11 +34,13 @@ class Reference:
         return origin, as_v3(d).stack(), (0 if origin.ndim == 2 else None)
 
     def closest(self, scene, o: V3, d: V3, rows=None) -> geometry.Hit:
+        """The closest hit: :func:`jaxrt.geometry.closest_hit` ``vmap``-ed over the rays."""
         origin, direction, axis = self._rows(o, d)
         f = lambda a, b: geometry.closest_hit(scene, a, b, self.method)  # noqa: E731
         return jax.vmap(f, in_axes=(axis, 0))(origin, direction)
 
     def occluded(self, scene, o: V3, d: V3, t_max: Array, viewer=None) -> Array:
+        """Shadow segments: :func:`jaxrt.geometry.any_hit` ``vmap``-ed over the rays."""
         origin, direction, axis = self._rows(o, d)
         f = lambda a, b, m: geometry.any_hit(scene, a, b, m, self.method)  # noqa: E731
         return jax.vmap(f, in_axes=(axis, 0, 0))(origin, direction, t_max)

@@ -50,12 +50,22 @@ class Stats(NamedTuple):
 
 
 class Integrator(Protocol):
+    """What every integrator provides: camera rays in, colour out (see ``docs/architecture.md``)."""
+
     name: str
     description: str
 
-    def supports(self, scene, settings) -> str | None: ...
+    def supports(self, scene, settings) -> str | None:
+        """``None`` if it can render ``scene`` with ``settings``, else the reason it cannot."""
+        ...
 
-    def radiance(self, scene, o, d, ctx: Context, return_stats: bool = False): ...
+    def radiance(self, scene, o, d, ctx: Context, return_stats: bool = False):
+        """Colour of rays ``o + t d`` as a :class:`V3` of ``(N,)``, and :class:`Stats` if ``return_stats``.
+
+        ``o`` is a ``V3`` of ``(N,)`` arrays or of three scalars (a shared origin);
+        ``ctx`` carries the settings, the intersector and the random keys.
+        """
+        ...
 
 
 from .direct import Direct  # noqa: E402

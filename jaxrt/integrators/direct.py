@@ -20,10 +20,13 @@ from .local import interaction, lobes, shade_local
 
 
 class Direct:
+    """First hit only: flat colour, or direct light with shadows and the ambient term (§2-§6, §11)."""
+
     name = "direct"
     description = "first hit: flat colour or direct light, shadows and ambient (report §2-§6, §11)"
 
     def supports(self, scene, settings) -> str | None:
+        """Always ``None``: every scene can be rendered without bounces."""
         return None
 
     def radiance(self, scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):

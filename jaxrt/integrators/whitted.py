@@ -540,13 +540,21 @@ def radiance(scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
 
 
 class Whitted:
+    """Bounded recursion through mirrors, glass and semi-specular surfaces (§7-§10, §12).
+
+    ``settings.max_bounces`` bounds the depth; ``branching`` chooses the ray tree
+    (``tree``: the heaviest ``slots`` branches) or one random branch per path
+    (``stochastic``, ``spp`` paths); ``min_weight`` stops faint rays."""
+
     name = "whitted"
     description = "mirrors, glass and semi-specular surfaces by bounded recursion (report §7-§10, §12)"
 
     def supports(self, scene, settings) -> str | None:
+        """``None``, or why the scene cannot be rendered by this integrator."""
         return None
 
     def radiance(self, scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
+        """Colour of rays ``o + t d`` per component ``(N,)``, and :class:`Stats` if asked."""
         if not continues(scene):  # static: nothing reflects or refracts, no loop to compile
             from .direct import Direct
 

@@ -102,15 +102,19 @@ class Material:
     refracts: ClassVar[bool] = False
 
     def lobes(self, it: Interaction) -> Lobes:
+        """The Whitted answer for a batch of hits: :class:`Lobes` (local, reflect, refract, emitted)."""
         raise NotImplementedError
 
     def sample(self, it: Interaction, u1: Array, u2: Array) -> BSDFSample:
+        """Sample a direction from uniform numbers ``u1, u2`` ``(B,)``: a :class:`BSDFSample`."""
         raise NotImplementedError
 
     def eval(self, it: Interaction, wi: V3) -> V3:
+        """``f cos`` for the given unit direction ``wi`` (a :class:`V3` of ``(B,)``); 0 for delta lobes."""
         raise NotImplementedError
 
     def pdf(self, it: Interaction, wi: V3) -> Array:
+        """``(B,)`` the solid-angle pdf with which :meth:`sample` picks ``wi`` (0 for delta lobes)."""
         raise NotImplementedError
 
 

@@ -9,6 +9,8 @@ from . import Interaction, Lobes, Material
 
 
 class Emitter(Material):
+    """A light's surface (§11's ceiling opening): shows the light's colour, reflects nothing."""
+
     name = "emitter"
 
     def lobes(self, it: Interaction) -> Lobes:

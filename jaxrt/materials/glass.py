@@ -64,6 +64,8 @@ class _Dielectric(Material):
 
 
 class Glass(_Dielectric):
+    """§8 glass: refracts all light (less ``absorption`` on entering), reflects it all under TIR."""
+
     name = "glass"
 
     def _split(self, it: Interaction):
@@ -72,6 +74,8 @@ class Glass(_Dielectric):
 
 
 class GlassFresnel(_Dielectric):
+    """§10 glass: refraction ``T`` and reflection ``1 - T`` (eq. 12, or exact Fresnel with ``model="physical"``)."""
+
     name = "glass_fresnel"
 
     def _split(self, it: Interaction):

@@ -10,6 +10,8 @@ from . import BSDFSample, Interaction, Lobes, Material
 
 
 class Mirror(Material):
+    """A perfect mirror (§7): all light reflected about the facing normal (eq. 7)."""
+
     name = "mirror"
     continues = True
 

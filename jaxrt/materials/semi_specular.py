@@ -14,6 +14,9 @@ REFLECTANCE = Param("reflectance", 1, 0.8, 0.0, 1.0, "share r of the local colou
 
 
 class SemiSpecular(Material):
+    """§10's semi-specular surface (eq. 13 as printed): ``r`` of the local colour plus ``1 - r``
+    of the mirror reflection."""
+
     name = "semi_specular"
     params = (ALBEDO, REFLECTANCE)
     continues = True

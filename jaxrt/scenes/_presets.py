@@ -395,6 +395,8 @@ def _fig39(c):
 
 
 PRESETS: dict[str, str] = {name: desc for name, (desc, _, _) in _FIGURES.items()}
+"""Preset name -> one-line description, in the report's order (``jaxrt scenes`` lists them;
+:func:`get_preset` builds one)."""
 
 
 def default_size(name: str) -> tuple[int, int]:

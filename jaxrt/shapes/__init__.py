@@ -42,6 +42,7 @@ class Rays(NamedTuple):
 
     @property
     def d(self) -> V3:
+        """The directions as a :class:`V3`."""
         return V3(self.dx, self.dy, self.dz)
 
 

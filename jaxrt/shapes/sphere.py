@@ -11,6 +11,8 @@ from .._types import Array
 from . import Rays
 
 def sphere_table(spheres, origin: Array | None) -> Array:
+    """``(S, 4)`` per-sphere numbers for the batched test: centre (or ``origin - centre`` when
+    all rays share ``origin``) and the squared radius."""
     c, rad = spheres.center, spheres.radius[:, None]
     # With a shared origin the table holds o - c instead of c.
     return jnp.concatenate([c if origin is None else origin - c, rad * rad], axis=-1)

@@ -44,6 +44,8 @@ def _triangle_frame(v: Array):
 
 
 def inverse_table(v: Array, origin: Array | None) -> Array:
+    """``(T, 12)`` per-triangle numbers for §1's inverse test: the rows of the inverse matrix
+    and ``v0``, or with a shared ``origin`` the origin's coordinates folded in."""
     r0, r1, r2, v0 = _triangle_frame(v)
     if origin is None:
         return jnp.concatenate([r0, r1, r2, v0], axis=-1)
@@ -56,6 +58,8 @@ def inverse_table(v: Array, origin: Array | None) -> Array:
 
 
 def mt_table(v: Array, origin: Array | None) -> Array:
+    """``(T, K)`` per-triangle numbers for §6's Möller–Trumbore test: ``v0, e1, e2``, or with a
+    shared ``origin`` the per-triangle constants of the origin folded in."""
     v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
     e1, e2 = v1 - v0, v2 - v0
     if origin is None:
@@ -98,6 +102,7 @@ def inside(u, v):
 
 
 def inverse_test(row, r: Rays, shared: bool):
+    """§1's inverse test of one table ``row`` against rays ``r``: ``(t, inside)``, each ``(N,)``."""
     du, dv, dw = (dot(row3(row, k), r.d) for k in (0, 3, 6))
     if shared:
         ou, ov, nw = row[9], row[10], row[11]
@@ -113,6 +118,7 @@ def inverse_test(row, r: Rays, shared: bool):
 
 
 def mt_test(row, r: Rays, shared: bool):
+    """§6's Möller–Trumbore test of one table ``row`` against rays ``r``: ``(t, inside)``, each ``(N,)``."""
     if shared:
         det = dot(row3(row, 0), r.d)
         inv = 1.0 / det
