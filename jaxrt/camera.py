@@ -36,7 +36,8 @@ class Camera:
       position: ``(3,)`` world-space centre of projection.
       rotation: ``(3, 3)`` camera-to-world rotation ``R`` (eq. 2).
       focal: scalar focal length in pixels (the lab uses ``f = width``).
-      width, height: static image size in pixels.
+      width: static image width in pixels.
+      height: static image height in pixels.
     """
 
     position: Array

@@ -36,9 +36,12 @@ class AreaLight:
 
     Attributes:
       corner: ``(3,)`` one corner of the rectangle (world space).
-      edge_u, edge_v: ``(3,)`` its two edges from ``corner``.
+      edge_u: ``(3,)`` one edge from ``corner``.
+      edge_v: ``(3,)`` the other edge from ``corner``.
       power: ``(3,)`` total RGB power, shared equally by the ``nx * ny`` lights.
-      nx, ny: static grid size. jittered: static, §11.2 when True.
+      nx: static grid size along ``edge_u``.
+      ny: static grid size along ``edge_v``.
+      jittered: static; one random point per cell (§11.2) when True, cell centres (§11.1) when False.
     """
 
     corner: Array

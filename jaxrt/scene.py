@@ -149,7 +149,10 @@ class Scene:
     """Everything the renderer needs besides the camera and the settings.
 
     Attributes:
-      triangles, spheres, materials, light: the tables above.
+      triangles: the :class:`Triangles` table.
+      spheres: the :class:`Spheres` table.
+      materials: the :class:`Materials` table.
+      light: the :class:`PointLight`.
       ambient: ``(3,)`` the report's indirect illumination constant ``N`` (eq. 5).
       void: ``(3,)`` colour of a ray that leaves the scene.
       area_light: ``None``, or a :class:`jaxrt.lights.AreaLight` that replaces
@@ -364,10 +367,14 @@ def make_scene(
     Args:
       triangles: ``(T, 3, 3)`` vertices, or ``None`` for none.
       triangle_material: ``(T,)`` material row per triangle.
-      spheres_center, spheres_radius, spheres_material: ``(S, 3)``, ``(S,)``, ``(S,)``.
+      spheres_center: ``(S, 3)`` sphere centres, or ``None`` for none.
+      spheres_radius: ``(S,)`` radii, each > 0.
+      spheres_material: ``(S,)`` material row per sphere.
       materials: rows from :func:`make_material`.
-      light_position, light_power: the point light (world units, RGB power).
-      ambient: the indirect constant ``N``; ``void``: background colour.
+      light_position: ``(3,)`` the point light's position (world units).
+      light_power: ``(3,)`` its RGB power ``P``.
+      ambient: ``(3,)`` the indirect constant ``N`` (eq. 5).
+      void: ``(3,)`` the colour of a ray that leaves the scene.
 
     Raises:
       SceneError: naming the field and the fix, for NaN or infinite numbers,

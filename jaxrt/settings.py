@@ -50,7 +50,8 @@ class Settings:
       branching: ``"tree"`` (``slots`` heaviest branches per pixel, exact
         while the ray tree fits) or ``"stochastic"`` (one branch drawn by
         weight, unbiased, ``spp`` paths per pixel).
-      slots, spp: see ``branching``.
+      slots: ray slots per pixel for ``branching="tree"``.
+      spp: paths per pixel for ``branching="stochastic"``.
       compact: after the first bounce trace only the live rays, depth by
         depth, in large batches, for groups of at most this many paths (a
         bound on the bounce loop's buffers: ``compact * slots`` rays); 0
