@@ -81,6 +81,9 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.arithmatex: {generic: true}
 
+extra_css:
+  - stylesheets/extra.css
+
 extra_javascript:
   - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
 

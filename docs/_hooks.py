@@ -12,9 +12,10 @@ Nothing here is hand-maintained, so none of it can go stale:
 * **Course**: every ``notebooks/*.ipynb`` as ``course/NAME.ipynb`` (rendered
   by mkdocs-jupyter, never executed here). Where the test suite left an
   executed copy in ``build/notebooks/NAME.ipynb`` (``tests/test_notebooks.py``
-  writes one) whose cells are the committed notebook's, that copy is used, so
-  the site shows the outputs without running anything; otherwise the
-  notebook is shown without outputs and the build says so in its log.
+  writes one) whose code cells are the committed notebook's, its outputs are
+  shown with the committed text, so the site shows the outputs without running
+  anything; otherwise the notebook is shown without outputs and the build
+  says so in its log.
   ``docs/course/index.md``'s ``<!-- notebooks -->`` line becomes the table of
   notebooks.
 
@@ -72,19 +73,38 @@ def _cells(path: pathlib.Path):
             for c in nb["cells"]]
 
 
-def notebook_source(path: pathlib.Path) -> pathlib.Path:
-    """The executed copy of ``path`` when one exists with the same cells, else ``path`` itself."""
+def _code(nb: dict) -> list[str]:
+    return ["".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code"]
+
+
+def notebook_with_outputs(path: pathlib.Path) -> tuple[dict, bool]:
+    """The committed notebook, with the outputs of its executed copy where that copy is current.
+
+    Current means the same code cells, in order (markdown may have changed
+    since the run: it has no outputs, and the committed text is what is
+    shown). Returns ``(notebook, has_outputs)``.
+    """
+    nb = json.loads(path.read_text())
     executed = EXECUTED / path.name
-    if executed.exists():
-        try:
-            if _cells(executed) == _cells(path):
-                return executed
-        except (ValueError, KeyError):
-            pass
-        log.info("%s: the executed copy in %s is stale; shown without outputs", path.name, EXECUTED)
-    else:
+    if not executed.exists():
         log.info("%s: no executed copy in %s; shown without outputs", path.name, EXECUTED)
-    return path
+        return nb, False
+    try:
+        run = json.loads(executed.read_text())
+        current = _code(run) == _code(nb)
+    except (ValueError, KeyError):
+        current = False
+    if not current:
+        log.info("%s: the executed copy in %s is stale; shown without outputs", path.name, EXECUTED)
+        return nb, False
+    ran = iter(c for c in run["cells"] if c["cell_type"] == "code")
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            done = next(ran)
+            cell["outputs"], cell["execution_count"] = done.get("outputs", []), done.get("execution_count")
+    if "widgets" in run.get("metadata", {}):
+        nb["metadata"]["widgets"] = run["metadata"]["widgets"]
+    return nb, True
 
 
 def _title(path: pathlib.Path) -> str:
@@ -156,14 +176,18 @@ def _flag_row(action: argparse.Action) -> str:
     if action.required:
         default = "required"
     help_text = (action.help or "").replace("|", "\\|").replace("%%", "%")
-    return f"| {names} | {value.replace('|', chr(92) + '|') if '`' not in value else value} | {default} | {help_text} |"
+    return f"| {names} | {value} | {default} | {help_text} |"
+
+
+def _sentence(text: str) -> str:
+    return (text[:1].upper() + text[1:] + ".") if text else ""
 
 
 def cli_page() -> str:
     _jaxrt()
     from jaxrt.cli import build_parser
 
-    os.environ["COLUMNS"] = "100"  # argparse wraps usage lines at the terminal width
+    os.environ["COLUMNS"] = "80"  # argparse wraps usage lines at the terminal width
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     helps = {c.dest: c.help for c in sub._choices_actions}
@@ -186,7 +210,7 @@ def cli_page() -> str:
     out += [_flag_row(a) for a in parser._actions
             if a.option_strings and not isinstance(a, argparse._HelpAction)]
     for name, p in sub.choices.items():
-        out += ["", f"## `jaxrt {name}`", "", (helps.get(name) or "").capitalize() + ".", "",
+        out += ["", f"## `jaxrt {name}`", "", _sentence(helps.get(name) or ""), "",
                 "```text", p.format_usage().strip(), "```", ""]
         actions = [a for a in p._actions if not isinstance(a, argparse._HelpAction)]
         if actions:
@@ -232,7 +256,7 @@ def on_files(files, config):
     (stage / "course").mkdir(parents=True, exist_ok=True)
     for path in notebooks():
         staged = stage / "course" / path.name
-        staged.write_bytes(notebook_source(path).read_bytes())
+        staged.write_text(json.dumps(notebook_with_outputs(path)[0], indent=1))
         files.append(File(f"course/{path.name}", str(stage), config.site_dir, config.use_directory_urls))
     return files
 
