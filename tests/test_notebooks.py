@@ -4,6 +4,11 @@ Each notebook in ``notebooks/`` is one test (new notebooks are picked up by
 the glob). ``JAXRT_NOTEBOOK_SIZE`` makes the renders 32x32, so a notebook
 takes a few seconds; most of it is starting the kernel and importing JAX and
 VTK. Notebooks are committed without outputs, which is checked too.
+
+A notebook that passes is written, executed, to ``build/notebooks/``
+(``JAXRT_EXECUTED_NOTEBOOKS`` moves it): the documentation site
+(``docs/_hooks.py``) shows those outputs instead of executing the notebooks
+again, and ``tests/test_site.py`` runs after this file.
 """
 
 import os
@@ -13,7 +18,9 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+ROOT = pathlib.Path(__file__).parent.parent
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+EXECUTED = pathlib.Path(os.environ.get("JAXRT_EXECUTED_NOTEBOOKS", ROOT / "build" / "notebooks"))
 #: Seconds one cell may take. Not a speed check (speed is measured in
 #: benchmarks/, never asserted): a cell that compiles several kernels on a
 #: loaded 2-core CI machine took ~200 s in notebook 09 and failed the old
@@ -51,6 +58,8 @@ def test_notebook_runs(path, monkeypatch):
     assert images, "the notebook displayed no image"
     # The first code cell reads the size from the environment: the run was tiny.
     assert "JAXRT_NOTEBOOK_SIZE" in next(c.source for c in nb.cells if c.cell_type == "code")
+    EXECUTED.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, EXECUTED / path.name)  # for the site (docs/_hooks.py)
 
 
 def test_cell_timeout_allows_a_slow_cell_under_load():
