@@ -127,9 +127,12 @@ def _identifier(name: str, obj) -> str:
         return obj.__name__
     module = getattr(obj, "__module__", None) or ""
     qual = getattr(obj, "__qualname__", None) or name
-    if module.startswith("jaxrt.") and not any(p.startswith("_") for p in module.split(".")[1:]):
-        return f"{module}.{qual}"
-    return ""
+    if not module.startswith("jaxrt."):
+        return ""
+    # Defined in a private module (jaxrt.scenes._presets): documented where the
+    # public package re-exports it.
+    public = ".".join(p for p in module.split(".") if not p.startswith("_"))
+    return f"{public}.{qual}"
 
 
 def api_index() -> str:
