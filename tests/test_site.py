@@ -88,14 +88,19 @@ def test_cli_page_has_every_flag_of_the_parser(site):
 def test_every_notebook_is_a_course_page_in_report_order(site):
     names = [p.stem for p in _hooks.notebooks()]
     assert names[0].startswith("00_") and names == sorted(names)
+    assert sum("## Exercises" in "".join(c["source"]) for p in _hooks.notebooks()
+               for c in _hooks.json.loads(p.read_text())["cells"]) >= 8
     course = (site / "course" / "index.html").read_text()
     positions = [course.index(f'href="{n}/"') for n in names]
     assert positions == sorted(positions)
     for path in _hooks.notebooks():
         page = (site / "course" / path.stem / "index.html").read_text()
         assert "JAXRT_NOTEBOOK_SIZE" in page  # the first code cell is there
-        if _hooks.notebook_source(path) != path:  # an executed copy was used: its pictures are shown
+        nb, has_outputs = _hooks.notebook_with_outputs(path)
+        if has_outputs:  # an executed copy was current: its pictures are shown
             assert "data:image/png;base64," in page, path.name
+        if "## Exercises" in "".join(nb["cells"][-1]["source"]):  # the committed text, solutions folded
+            assert "<details>" in page and "<summary>Solutions</summary>" in page, path.name
 
 
 def _table(text: str, heading: str) -> list[list[str]]:
@@ -139,3 +144,27 @@ def test_the_gallery_shows_every_preset_with_its_command():
         assert f"](gallery/{name}.png)" in page, name
         assert (ROOT / "docs" / "gallery" / f"{name}.png").exists(), name
         assert f"jaxrt render --scene {name} " in page, name
+
+
+def test_outputs_are_reused_while_the_code_cells_are_unchanged(tmp_path, monkeypatch):
+    import nbformat
+    from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook, new_output
+
+    monkeypatch.setattr(_hooks, "EXECUTED", tmp_path / "executed")
+    (tmp_path / "executed").mkdir()
+    committed = tmp_path / "nb.ipynb"
+    nbformat.write(new_notebook(cells=[new_markdown_cell("# old"), new_code_cell("print(1)")]), committed)
+    assert _hooks.notebook_with_outputs(committed)[1] is False  # no executed copy
+    ran = nbformat.read(committed, 4)
+    ran.cells[1].outputs = [new_output("stream", name="stdout", text="1\n")]
+    nbformat.write(ran, tmp_path / "executed" / "nb.ipynb")
+    edited = nbformat.read(committed, 4)
+    edited.cells[0].source = "# new text"  # markdown edited after the run
+    nbformat.write(edited, committed)
+    nb, has_outputs = _hooks.notebook_with_outputs(committed)
+    assert has_outputs and "".join(nb["cells"][0]["source"]) == "# new text"
+    assert "".join(nb["cells"][1]["outputs"][0]["text"]) == "1\n"
+    edited.cells[1].source = "print(2)"  # code edited: the outputs are stale
+    nbformat.write(edited, committed)
+    nb, has_outputs = _hooks.notebook_with_outputs(committed)
+    assert not has_outputs and nb["cells"][1]["outputs"] == []
