@@ -5,8 +5,9 @@ link, a missing page, an unresolved API cross-reference or a docstring
 mkdocstrings cannot read. It never executes a notebook: it shows the
 executed copies that tests/test_notebooks.py leaves in build/notebooks/
 (that file runs before this one), else the notebooks without outputs. The
-build takes about 30 s on a 2-core machine (docs/notebooks.md lists the
-measured times).
+build took 28 s of CPU (80 s wall at load average 7-9) on the 2-core
+development machine with every notebook's outputs and a cold mkdocs-jupyter
+cache, as in CI.
 """
 
 import argparse
