@@ -36,7 +36,8 @@ class Camera:
       position: ``(3,)`` world-space centre of projection.
       rotation: ``(3, 3)`` camera-to-world rotation ``R`` (eq. 2).
       focal: scalar focal length in pixels (the lab uses ``f = width``).
-      width, height: static image size in pixels.
+      width: static image width in pixels.
+      height: static image height in pixels.
     """
 
     position: Array
@@ -47,14 +48,17 @@ class Camera:
 
     @property
     def right(self) -> Array:
+        """``(3,)`` the camera's right axis in world space (column 0 of ``R``)."""
         return self.rotation[:, 0]
 
     @property
     def down(self) -> Array:
+        """``(3,)`` the camera's down axis in world space (column 1 of ``R``; +y is down)."""
         return self.rotation[:, 1]
 
     @property
     def forward(self) -> Array:
+        """``(3,)`` the viewing direction in world space (column 2 of ``R``)."""
         return self.rotation[:, 2]
 
     @property

@@ -62,6 +62,7 @@ class Triangles:
 
     @property
     def count(self) -> int:
+        """Number of triangles ``T`` (static)."""
         return self.faces.shape[0]
 
     @property
@@ -101,6 +102,7 @@ class Spheres:
 
     @property
     def count(self) -> int:
+        """Number of spheres ``S`` (static)."""
         return self.center.shape[0]
 
 
@@ -121,6 +123,7 @@ class Materials:
 
     @property
     def count(self) -> int:
+        """Number of material rows ``M`` (static)."""
         return len(self.kinds)
 
     # The report's parameters by name (every registered kind's parameter is in ``params``).
@@ -172,7 +175,10 @@ class Scene:
     """Everything the renderer needs besides the camera and the settings.
 
     Attributes:
-      triangles, spheres, materials, light: the tables above.
+      triangles: the :class:`Triangles` table.
+      spheres: the :class:`Spheres` table.
+      materials: the :class:`Materials` table.
+      light: the :class:`PointLight`.
       ambient: ``(3,)`` the report's indirect illumination constant ``N`` (eq. 5).
       void: ``(3,)`` colour of a ray that leaves the scene.
       area_light: ``None``, or a :class:`jaxrt.lights.AreaLight` that replaces
@@ -192,6 +198,7 @@ class Scene:
 
     @property
     def has_spheres(self) -> bool:
+        """Whether the scene has any sphere (static: no sphere test is compiled without)."""
         return self.spheres.count > 0
 
     @property
@@ -206,6 +213,7 @@ class Scene:
         return float(np.max(pts.max(0) - pts.min(0)) / 2) if len(pts) else 1.0
 
     def replace(self, **changes) -> "Scene":
+        """A copy with some fields replaced (``scene.replace(light=...)``); the scene is frozen."""
         return dataclasses.replace(self, **changes)
 
 
@@ -399,10 +407,14 @@ def make_scene(
         from :func:`jaxrt.meshes.load_mesh`) and the material row of all its
         faces (or a ``(F,)`` array of rows); their triangles follow
         ``triangles``, and their vertex normals and UVs are kept.
-      spheres_center, spheres_radius, spheres_material: ``(S, 3)``, ``(S,)``, ``(S,)``.
+      spheres_center: ``(S, 3)`` sphere centres, or ``None`` for none.
+      spheres_radius: ``(S,)`` radii, each > 0.
+      spheres_material: ``(S,)`` material row per sphere.
       materials: rows from :func:`make_material`.
-      light_position, light_power: the point light (world units, RGB power).
-      ambient: the indirect constant ``N``; ``void``: background colour.
+      light_position: ``(3,)`` the point light's position (world units).
+      light_power: ``(3,)`` its RGB power ``P``.
+      ambient: ``(3,)`` the indirect constant ``N`` (eq. 5).
+      void: ``(3,)`` the colour of a ray that leaves the scene.
       bvh: build a bounding volume hierarchy over the triangles (``None``:
         when there are at least :data:`BVH_MIN_TRIANGLES`).
 
