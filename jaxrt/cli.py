@@ -131,6 +131,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("integrators", help="list the integrators (--integrator NAME)")
     r = sub.add_parser("render", help="render a preset scene to an image file")
     r.add_argument("--scene", default="cornell", help="preset name (see 'jaxrt scenes'); default cornell")
+    r.add_argument("--mesh", action="append", default=[], metavar="FILE",
+                   help="add a mesh file (OBJ, PLY, STL, OFF, glTF/GLB) to the scene, scaled to fit "
+                        "--mesh-size and standing on the floor at --mesh-at; repeatable")
+    r.add_argument("--mesh-at", action="append", default=[], metavar="X,Y,Z",
+                   help="where the matching --mesh (first with first) stands: its footprint's centre "
+                        "(default 0,1,0, the middle of the box's floor; the box spans -1..1 and jaxrt's y "
+                        "points down; write --mesh-at=-0.4,1,0 for a leading minus)")
+    r.add_argument("--mesh-size", type=float, default=0.8,
+                   help="the --mesh's largest extent in world units (default 0.8; the box is 2 wide)")
     r.add_argument("--width", type=_positive_int("--width"), default=None,
                    help="pixels (default: the scene's own, 500 for most)")
     r.add_argument("--height", type=_positive_int("--height"), default=None,
@@ -141,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--integrator", default=None, metavar="NAME",
                    help="how rays become colour: auto (default: whitted when a material reflects or "
                         "refracts, else direct), or a name from 'jaxrt integrators'")
-    r.add_argument("--method", choices=("inverse", "moller-trumbore"), default=None,
+    r.add_argument("--method", choices=("inverse", "moller-trumbore", "watertight"), default=None,
                    help="triangle test: report §1 matrix inverse or §6 Möller-Trumbore (default)")
     r.add_argument("--kernel", choices=("plain", "fast"), default=None, help="intersection kernel")
     r.add_argument("--seed", type=_nonnegative_int("--seed"), default=0, help="random seed (same seed, same image)")
@@ -375,6 +384,52 @@ def ignored_flags(args, preset, settings) -> list[str]:
     return out
 
 
+def _with_meshes(preset, args):
+    """The preset with each ``--mesh`` scaled to ``--mesh-size``, standing at ``--mesh-at``."""
+    import dataclasses
+
+    import numpy as np
+
+    from .meshes import MeshError, load_mesh
+    from .scene import SceneError, add_meshes, make_material
+
+    if len(args.mesh_at) > len(args.mesh):
+        raise _UsageError(f"--mesh-at: {len(args.mesh_at)} given for {len(args.mesh)} --mesh; give one per mesh")
+    places = []
+    for text in args.mesh_at + ["0,1,0"] * (len(args.mesh) - len(args.mesh_at)):
+        try:
+            at = np.asarray([float(x) for x in text.split(",")])
+        except ValueError:
+            at = np.zeros(0)
+        if at.shape != (3,) or not np.isfinite(at).all():
+            raise _UsageError(f"--mesh-at: expected X,Y,Z (three numbers), got {text!r}")
+        places.append(at)
+    if not (np.isfinite(args.mesh_size) and args.mesh_size > 0):
+        raise _UsageError(f"--mesh-size: expected a size > 0 in world units, got {args.mesh_size}")
+    pairs = []
+    for path, at in zip(args.mesh, places):
+        try:
+            mesh = load_mesh(path)
+        except MeshError as e:
+            raise _UsageError(f"--mesh: {e}") from None
+        # Files are y-up with their front towards +z; jaxrt's y points down and its camera
+        # looks along +z: a half turn about x (no mirroring) stands the model up, facing the camera.
+        lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+        s = args.mesh_size / max(float((hi - lo).max()), 1e-30)
+        mesh = mesh.transformed(np.diag([s, -s, -s, 1.0]))
+        lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+        m = np.eye(4)
+        m[:3, 3] = at - np.array([(lo[0] + hi[0]) / 2, hi[1], (lo[2] + hi[2]) / 2])  # lowest point (max y) on at
+        mesh = mesh.transformed(m)
+        colour = (0.75, 0.75, 0.75) if mesh.face_colour is None else tuple(np.clip(mesh.face_colour.mean(0), 0, 1))
+        pairs.append((mesh, make_material("diffuse", colour)))
+    try:
+        scene = add_meshes(preset.scene, pairs)
+    except SceneError as e:
+        raise _UsageError(f"--mesh: {e}") from None
+    return dataclasses.replace(preset, scene=scene)
+
+
 def _render(args) -> int:
     from . import io
 
@@ -400,6 +455,8 @@ def _render(args) -> int:
     from .scenes import get_preset
 
     preset = get_preset(args.scene, args.width, args.height)
+    if args.mesh:
+        preset = _with_meshes(preset, args)
     if args.lights:
         preset = _with_lights(preset, args.lights)
     settings = _settings(args, preset)

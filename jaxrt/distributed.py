@@ -84,16 +84,20 @@ class Cluster:
 
     @property
     def is_main(self) -> bool:
+        """Whether this is process 0, the one that gathers and writes."""
         return self.process_id == 0
 
     @property
     def name(self) -> str:
+        """``"process I of N"``, for messages."""
         return f"process {self.process_id} of {self.num_processes}"
 
     def log(self, message: str) -> None:
+        """Print ``message`` to stderr prefixed with this process's place in the cluster."""
         print(f"jaxrt [{self.process_id}/{self.num_processes}]: {message}", file=sys.stderr, flush=True)
 
     def timeout_ms(self) -> int:
+        """``peer_timeout`` in milliseconds (what JAX's distributed client takes)."""
         return int(max(self.peer_timeout, 1.0) * 1000)
 
 
@@ -257,11 +261,13 @@ class Watchdog:
         self.thread = threading.Thread(target=self._run, daemon=True, name="jaxrt-watchdog")
 
     def start(self) -> "Watchdog":
+        """Start the heartbeat thread; returns ``self``."""
         self.cluster.watchdog = self
         self.thread.start()
         return self
 
     def stop(self) -> None:
+        """Stop the heartbeat thread (at a normal end of the render)."""
         self.stop_event.set()
         if self.thread.is_alive():
             self.thread.join()
@@ -361,6 +367,7 @@ class ClusterProgress:
         return False
 
     def update(self, k: int) -> None:
+        """Count ``k`` more finished pixels of this process (the work queue's progress callback)."""
         self.done += k
         total = self.cluster.client.key_value_increment(self.key, int(k))
         if self.bar is not None:
@@ -371,6 +378,7 @@ class ClusterProgress:
             self.cluster.log(f"{self.phase}: {self.done} of {self.mine} {self.unit} (this process's share)")
 
     def refresh_total(self) -> None:
+        """Redraw process 0's bar with the cluster-wide total."""
         if self.bar is not None and not self.bar.disable:
             value = _try_get(self.cluster.client, self.key)
             if value is not None:
@@ -462,6 +470,7 @@ def render_frame(scene, camera, settings, cluster: Cluster, *, tile_size: int = 
 
 
 def jnp_int(k):
+    """``k`` as a JAX int32 scalar (for the gathers)."""
     import jax.numpy as jnp
 
     return jnp.int32(k)

@@ -79,17 +79,22 @@ class Triangles:
         return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def index_triangles(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def index_triangles(tris: np.ndarray, group=None) -> tuple[np.ndarray, np.ndarray]:
     """``(T, 3, 3)`` triangle soup as ``(points (V, 3), faces (T, 3))``, equal corners shared.
 
     Corners are merged only when all three coordinates are bit-for-bit equal,
-    so ``points[faces]`` gives back exactly ``tris``.
+    so ``points[faces]`` gives back exactly ``tris``, and only within one
+    ``group (T,)`` (the material rows): a light's fixture and the ceiling
+    round it touch but stay separate surfaces, so moving one
+    (:func:`jaxrt.lights.move_area_light`) leaves the other where it was.
     """
     flat = np.ascontiguousarray(tris.reshape(-1, 3))
     if not len(flat):
         return flat.reshape(0, 3), np.zeros((0, 3), np.int64)
-    points, inverse = np.unique(flat, axis=0, return_inverse=True)
-    return points, inverse.reshape(-1, 3)
+    g = np.zeros(len(tris)) if group is None else np.asarray(group, np.float64)
+    keyed = np.concatenate([np.repeat(g, 3)[:, None], flat.astype(np.float64)], axis=1)
+    unique, inverse = np.unique(keyed, axis=0, return_inverse=True)
+    return unique[:, 1:].astype(tris.dtype), inverse.reshape(-1, 3)
 
 
 @pytree_dataclass
@@ -456,7 +461,7 @@ def make_scene(
                 "remove it or move a vertex"
             )
     tri_mat = _ids("triangle_material", triangle_material, len(tris))
-    soup_points, soup_faces = index_triangles(tris.astype(np.float32))
+    soup_points, soup_faces = index_triangles(tris.astype(np.float32), tri_mat)
     parts = [(soup_points, soup_faces, None, None)]
     mats = [tri_mat]
     for j, item in enumerate(meshes):
@@ -545,3 +550,30 @@ def make_scene(
 
         scene = scene.replace(bvh=build(points[faces]))
     return scene
+
+
+def add_meshes(scene: Scene, meshes, bvh: bool | None = None) -> Scene:
+    """``scene`` with ``(mesh, material)`` pairs added: a :class:`jaxrt.meshes.Mesh` and a
+    :func:`make_material` row each (validated as :func:`make_scene` does).
+
+    Everything else (lights, the area light, ambient, void) is kept; a
+    hierarchy is built as :func:`make_scene` would for the new triangle count.
+    """
+    mats = scene.materials
+    rows = [dict(kind=kind, **{name: np.asarray(v[i]).tolist() for name, v in mats.params.items()})
+            for i, kind in enumerate(mats.kinds)]
+    pairs = []
+    for mesh, material in meshes:
+        pairs.append((mesh, len(rows)))
+        rows.append(material)
+    tri = scene.triangles
+    sph = scene.spheres
+    new = make_scene(
+        triangles=np.asarray(tri.vertices, np.float64), triangle_material=np.asarray(tri.material),
+        meshes=pairs, spheres_center=np.asarray(sph.center, np.float64),
+        spheres_radius=np.asarray(sph.radius, np.float64), spheres_material=np.asarray(sph.material),
+        materials=rows, light_position=np.asarray(scene.light.position, np.float64),
+        light_power=np.asarray(scene.light.power, np.float64), ambient=np.asarray(scene.ambient, np.float64),
+        void=np.asarray(scene.void, np.float64), bvh=bvh,
+    )
+    return new.replace(area_light=scene.area_light)

@@ -139,3 +139,37 @@ def test_zero_area_faces_are_left_out_with_a_warning():
     with pytest.warns(UserWarning, match="1 of 2 triangles have no area"):
         scene = make_scene(meshes=[(mesh, 0)], materials=[make_material()])
     assert scene.triangles.count == 1
+
+
+def test_cli_puts_meshes_in_the_box(tmp_path, capsys, sphere):
+    from jaxrt.cli import main
+    from jaxrt.io import load_image
+
+    sphere.export(tmp_path / "ball.ply")
+    size = ["--width", "24", "--height", "24"]
+    assert main(["render", *size, "-o", str(tmp_path / "plain.npy")]) == 0
+    assert main(["render", *size, "--mesh", str(tmp_path / "ball.ply"), "--mesh-at=0,1,-0.3", "--mesh-size", "0.9",
+                 "-o", str(tmp_path / "ball.npy")]) == 0
+    plain, ball = load_image(tmp_path / "plain.npy"), load_image(tmp_path / "ball.npy")
+    changed = np.abs(ball - plain).max(axis=-1) > 1e-3
+    # A 0.9-wide ball on the floor, behind the short block, shows in the lower middle
+    # (rows 13-22 at 24 px, measured) and changes nothing in the upper half.
+    assert changed[14:20, 9:14].all() and not changed[:12].any()
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--mesh", "nothere.obj"], "--mesh: nothere.obj: no such mesh file"),
+    (["--mesh", "BALL", "--mesh-at", "1,2"], "--mesh-at: expected X,Y,Z"),
+    (["--mesh", "BALL", "--mesh-at", "0,1,0", "--mesh-at", "0,1,0"], "2 given for 1 --mesh"),
+    (["--mesh", "BALL", "--mesh-size", "0"], "--mesh-size: expected a size > 0"),
+])
+def test_cli_mesh_errors_are_one_line(tmp_path, capsys, sphere, args, message):
+    from jaxrt.cli import main
+
+    sphere.export(tmp_path / "ball.obj")
+    args = [str(tmp_path / "ball.obj") if a == "BALL" else a for a in args]
+    os.chdir(tmp_path)
+    code = main(["render", "--width", "8", "--height", "8", "-o", str(tmp_path / "x.png"), *args])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err

@@ -80,6 +80,7 @@ class BVH:
 
     @property
     def nodes(self) -> int:
+        """Number of inner nodes (static)."""
         return self.box.shape[0]
 
 

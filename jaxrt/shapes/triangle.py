@@ -153,6 +153,8 @@ def _pick(c: V3, k):
 
 
 def wt_test(row, r: Rays, shared: bool):
+    """The watertight test of all rays against one row of :func:`wt_table` (per ray: the
+    permutation and shear of :func:`jaxrt.geometry.intersect_triangle_watertight`)."""
     d = r.d
     ad = V3(jnp.abs(d.x), jnp.abs(d.y), jnp.abs(d.z))
     kz = jnp.where((ad.x >= ad.y) & (ad.x >= ad.z), 0, jnp.where(ad.y >= ad.z, 1, 2))
