@@ -97,7 +97,9 @@ nav:
       - howto/render-a-preset.md
       - howto/your-own-scene.md
       - howto/extend.md
+      - howto/load-a-mesh.md
       - howto/devices.md
+      - distributed.md
       - howto/mitsuba.md
       - howto/benchmarks.md
       - Gallery: gallery.md
