@@ -335,8 +335,10 @@ def _check_extent(tris: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> N
         )
 
 
-#: Triangle count from which :func:`make_scene` builds a BVH by default (measured:
-#: ``benchmarks/bvh.py``; below it the brute-force loop is faster on XLA:CPU).
+#: Triangle count from which :func:`make_scene` builds a BVH by default. Measured
+#: with ``benchmarks/bvh.py`` (the course box plus an icosphere): at 1 310
+#: triangles the BVH already takes about half the brute-force frame time, at
+#: 110 brute force is far ahead (docs/benchmarks.md).
 BVH_MIN_TRIANGLES = 1024
 
 

@@ -148,18 +148,28 @@ def test_watertight_matches_the_one_ray_oracle_and_moller_trumbore(mixed_scene):
     assert (p == np.asarray(mt.prim)).mean() > 0.999
 
 
+def _with_bvh(scene):
+    return scene.replace(bvh=build(np.asarray(scene.triangles.vertices)))
+
+
 @pytest.fixture(scope="module")
 def box_with_mesh():
     m = trimesh.creation.icosphere(subdivisions=3, radius=0.35)
     mesh = Mesh(m.vertices + np.array([0.1, 0.3, -0.2]), m.faces)
-    return cornell_scene(meshes=[(mesh, make_material("diffuse", (0.8, 0.6, 0.2)))])
+    return _with_bvh(cornell_scene(meshes=[(mesh, make_material("diffuse", (0.8, 0.6, 0.2)))]))
 
 
-def test_auto_kernel_uses_the_scene_bvh(box_with_mesh):
-    assert box_with_mesh.bvh is not None  # 1 310 triangles: above BVH_MIN_TRIANGLES
+def test_auto_kernel_uses_the_scene_bvh(box_with_mesh, monkeypatch):
+    import jaxrt.scene
+
     assert isinstance(make_intersector("auto", scene=box_with_mesh), BVHIntersector)
     small = jaxrt.get_preset("cornell", 8, 8).scene
     assert small.bvh is None and isinstance(make_intersector("auto", scene=small), BruteForce)
+    # make_scene builds one from BVH_MIN_TRIANGLES on (lowered here to keep the test small).
+    monkeypatch.setattr(jaxrt.scene, "BVH_MIN_TRIANGLES", 80)
+    m = trimesh.creation.icosphere(subdivisions=1)
+    one = lambda k: make_scene(meshes=[(Mesh(m.vertices, m.faces[:k]), 0)], materials=[make_material()])  # noqa: E731
+    assert one(80).bvh is not None and one(79).bvh is None
 
 
 def test_render_matches_brute_force(box_with_mesh):
@@ -177,7 +187,7 @@ def test_moved_area_light_refits_the_tree():
 
     m = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
     mesh = Mesh(m.vertices + np.array([0.0, 0.4, 0.0]), m.faces)
-    scene = cornell_scene(area_light=(2, 2, False), closed=True, meshes=[(mesh, make_material())])
+    scene = _with_bvh(cornell_scene(area_light=(2, 2, False), closed=True, meshes=[(mesh, make_material())]))
     moved = move_area_light(scene, jnp.asarray([0.05, 0.1, 0.02]))
     np.testing.assert_array_equal(np.asarray(moved.bvh.box),
                                   np.asarray(refit(scene.bvh, moved.triangles.vertices).box))

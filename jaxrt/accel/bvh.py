@@ -275,7 +275,45 @@ def _slab(box, k: int, o: V3, inv: V3, t_max):
 TIE_BITS = 0xF
 
 
+#: Rays that walk the tree together. A lock-step walk lasts as long as its
+#: slowest ray, and its per-ray state should stay in cache: measured in one
+#: run on the 1 310-triangle box at 256 x 256 (benchmarks/bvh.py's scene,
+#: machine loaded, two rounds), batches of 512 took 1.5-2.8 s a frame, 1 024
+#: 1.1-1.4 s, 2 048 1.2-1.5 s, 4 096 1.8-3.3 s; one batch of 65 536 9.7 s and
+#: brute force 2.3-2.6 s.
+BATCH = 1024
+
+
 def traverse(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool):
+    """:func:`traverse_batch` over batches of :data:`BATCH` rays, one after another."""
+    n = d.x.shape[0]
+    if n <= BATCH:
+        return traverse_batch(bvh, table, test, o, d, t_max, any_hit)
+    k = -(-n // BATCH)
+    pad = k * BATCH - n
+
+    def split(x):
+        x = jnp.asarray(x)
+        if x.ndim == 0:
+            return None
+        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad)]) if pad else x
+        return x.reshape(k, BATCH)
+
+    t_max = jnp.broadcast_to(jnp.asarray(t_max, jnp.float32), (n,))
+    per_ray = {"d": [split(c) for c in d], "t": split(t_max)}
+    shared = o.x.ndim == 0
+    if not shared:
+        per_ray["o"] = [split(c) for c in o]
+
+    def one(xs):
+        oo = o if shared else V3(*xs["o"])
+        return traverse_batch(bvh, table, test, oo, V3(*xs["d"]), xs["t"], any_hit)
+
+    t, prim = jax.lax.map(one, per_ray)
+    return t.reshape(-1)[:n], prim.reshape(-1)[:n]
+
+
+def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool):
     """Walk the tree for rays ``o + t d`` (``(N,)`` components, origins may be scalars).
 
     ``table (T, K)`` holds the triangle test's rows in BVH order; ``test`` is a
@@ -426,4 +464,4 @@ class BVHIntersector:
         return blocked
 
 
-__all__ = ["BINS", "BVH", "BVHIntersector", "LEAF", "build", "refit", "traverse"]
+__all__ = ["BATCH", "BINS", "BVH", "BVHIntersector", "LEAF", "build", "refit", "traverse", "traverse_batch"]
