@@ -26,6 +26,8 @@ EXECUTED = pathlib.Path(os.environ.get("JAXRT_EXECUTED_NOTEBOOKS", ROOT / "build
 #: loaded 2-core CI machine took ~200 s in notebook 09 and failed the old
 #: 120 s limit. 900 s still stops a hung kernel well within a CI job.
 CELL_TIMEOUT_S = 900
+#: The persistent XLA cache the kernels use: the one conftest.py gives the test process.
+NOTEBOOK_CACHE = pathlib.Path(os.environ.get("JAXRT_TEST_CACHE", ROOT / ".jax_cache"))
 
 
 def test_there_are_notebooks():
@@ -40,6 +42,14 @@ def test_notebook_runs(path, monkeypatch):
     window = os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     monkeypatch.setenv("VTK_DEFAULT_OPENGL_WINDOW", window)
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    # The kernels share the suite's persistent compilation cache (conftest.py): JAX reads
+    # these at start-up. Almost all of a notebook's time is XLA compiling its renders, and
+    # many recur (fig17's 20-bounce kernel in notebooks 08 and 09, the Cornell box in 00-06,
+    # every notebook again on the next run). Cells still run and count their compilations
+    # (jaxrt.compiled_count, _cache_size) as before: only the XLA step is loaded from disk.
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(NOTEBOOK_CACHE))
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
     client = NotebookClient(
         nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
         resources={"metadata": {"path": str(path.parent)}},
