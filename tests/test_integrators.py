@@ -39,8 +39,8 @@ def test_direct_shows_only_local_terms_so_mirrors_are_black():
 def test_unknown_integrator_and_kernel_are_refused_with_the_choices():
     with pytest.raises(jaxrt.SettingsError, match="integrator: unknown integrator 'path'; use one of auto"):
         jaxrt.Settings(integrator="path")
-    with pytest.raises(jaxrt.SettingsError, match="kernel: unknown kernel 'bvh'; use one of fast, plain"):
-        jaxrt.Settings(kernel="bvh")
+    with pytest.raises(jaxrt.SettingsError, match="kernel: unknown kernel 'embree'; use one of auto, fast, bvh, plain"):
+        jaxrt.Settings(kernel="embree")
 
 
 def test_every_intersector_declares_its_capabilities():
