@@ -52,8 +52,6 @@ from ..vec import V3, as_v3
 LEAF = 4
 #: SAH bins per split.
 BINS = 12
-#: Relative cost of one triangle test against one box test, for the SAH.
-TRIANGLE_COST = 1.0
 #: Levels past which splits are medians (bounds the tree's depth, hence the stack).
 MAX_SAH_DEPTH = 40
 
