@@ -220,12 +220,9 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
             parts.append((g, has_normals))
         if not parts:
             raise MeshError(f"{path}: the file has no triangles; check it holds a surface mesh")
-        meshes = [_one(g, path) for g, _ in parts]
-        meshes = [m if has or m.normals is None else dataclasses.replace(m, normals=None)
-                  for m, (_, has) in zip(meshes, parts)]
-        meshes = [dataclasses.replace(m, normals=np.asarray(g.vertex_normals, np.float64)) if has else m
-                  for m, (g, has) in zip(meshes, parts)]
-        return validate(_concatenate(meshes, path, [has for _, has in parts]))
+        meshes = [dataclasses.replace(_one(g, path), normals=np.asarray(g.vertex_normals, np.float64) if has else None)
+                  for g, has in parts]
+        return validate(_concatenate(meshes, path))
     if not isinstance(loaded, trimesh.Trimesh) or len(getattr(loaded, "faces", ())) == 0:
         raise MeshError(f"{path}: the file has no triangles; check it holds a surface mesh, not points or lines")
     mesh = _one(loaded, path)
@@ -236,11 +233,11 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     return validate(mesh)
 
 
-def _concatenate(meshes: list[Mesh], name: str, with_normals: list[bool]) -> Mesh:
+def _concatenate(meshes: list[Mesh], name: str) -> Mesh:
     offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
     faces = np.concatenate([m.faces + o for m, o in zip(meshes, offsets)])
     normals = None
-    if all(with_normals) and all(m.normals is not None for m in meshes):
+    if all(m.normals is not None for m in meshes):
         normals = np.concatenate([m.normals for m in meshes])
     uvs = np.concatenate([m.uvs for m in meshes]) if all(m.uvs is not None for m in meshes) else None
     colours = None
