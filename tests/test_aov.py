@@ -10,6 +10,9 @@ from jaxrt import geometry
 from jaxrt.aov import AOVS, render_aovs
 from jaxrt.camera import primary_rays
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("aov")
+
 W = H = 16
 
 #: The fast kernel packs t with the primitive id into one int32: t is up to

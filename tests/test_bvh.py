@@ -16,6 +16,9 @@ from jaxrt.scene import make_material, make_scene
 from jaxrt.scenes._presets import cornell_scene
 from jaxrt.vec import V3
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("bvh")
+
 
 def _leaves(bvh):
     """Every leaf ``(first, count)`` reachable from the root (host-side walk)."""

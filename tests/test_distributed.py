@@ -22,6 +22,9 @@ import jaxrt
 from jaxrt import cli
 from jaxrt.cli import main
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("distributed")
+
 ROOT = Path(__file__).resolve().parent.parent
 SIZE = 32
 #: fig14 (direct light) with edge anti-aliasing: both gathers (tiles, then edge pixels) run.

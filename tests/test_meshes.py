@@ -9,6 +9,9 @@ import trimesh
 from jaxrt.meshes import Mesh, MeshError, load_mesh
 from jaxrt.scene import SceneError, make_material, make_scene
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("meshes")
+
 
 def _sorted_triangles(tris):
     """Triangles as a canonical set: corners rotated so the smallest comes first, then rows sorted.

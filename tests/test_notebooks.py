@@ -68,8 +68,12 @@ def test_notebook_runs(path, monkeypatch):
     assert images, "the notebook displayed no image"
     # The first code cell reads the size from the environment: the run was tiny.
     assert "JAXRT_NOTEBOOK_SIZE" in next(c.source for c in nb.cells if c.cell_type == "code")
+    # For the site (docs/_hooks.py). Written whole, then renamed: under pytest-xdist the
+    # site build (tests/test_site.py) may read this folder while another worker writes it.
     EXECUTED.mkdir(parents=True, exist_ok=True)
-    nbformat.write(nb, EXECUTED / path.name)  # for the site (docs/_hooks.py)
+    partial = EXECUTED / f".{path.name}.{os.getpid()}.tmp"
+    nbformat.write(nb, partial)
+    os.replace(partial, EXECUTED / path.name)
 
 
 def test_cell_timeout_allows_a_slow_cell_under_load():

@@ -200,26 +200,27 @@ def test_no_boundary_reflects_nothing_even_at_grazing_incidence():
 
 
 def _fresnel64(cos_i, eta):
+    """Exact Fresnel reflectance in float64 (NumPy arrays) and ``k = cos_t^2``."""
+    cos_i = np.asarray(cos_i, np.float64)
     k = 1 - eta**2 * (1 - cos_i**2)
-    if k <= 0:
-        return 1.0, k
-    ct = np.sqrt(k)
-    rs = ((eta * cos_i - ct) / (eta * cos_i + ct)) ** 2 if eta * cos_i + ct > 0 else 1.0
-    rp = ((cos_i - eta * ct) / (cos_i + eta * ct)) ** 2 if cos_i + eta * ct > 0 else 1.0
-    return 0.5 * (rs + rp), k
+    ct = np.sqrt(np.maximum(k, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rs = np.where(eta * cos_i + ct > 0, ((eta * cos_i - ct) / (eta * cos_i + ct)) ** 2, 1.0)
+        rp = np.where(cos_i + eta * ct > 0, ((cos_i - eta * ct) / (cos_i + eta * ct)) ** 2, 1.0)
+    return np.where(k <= 0, 1.0, 0.5 * (rs + rp)), k
 
 
 @pytest.mark.slow
-@settings(max_examples=20000, deadline=None)
-@given(st.floats(0, 1, width=32), etas)
+@settings(max_examples=100, deadline=None)
+@given(arrays(np.float32, 200, elements=st.floats(0, 1, width=32)), etas)
 def test_fresnel_agrees_with_float64_at_any_angle(cos_i, eta):
-    """Deep run (20 000 examples, as deep as the search that found the eta = 1 case):
-    float32 Fresnel within 1e-3 of float64 (the same float32 inputs), except within
-    rounding of the critical angle, where R jumps from below 1 to 1 (cos_t = sqrt(k)
-    has an infinite slope at k = 0: |k| < 1e-5 is skipped)."""
+    """Deep run (100 batches of 200 angles: the 20 000 angles of the search that found
+    the eta = 1 case, without 20 000 dispatches): float32 Fresnel within 1e-3 of float64
+    (the same float32 inputs), except within rounding of the critical angle, where R
+    jumps from below 1 to 1 (cos_t = sqrt(k) has an infinite slope at k = 0: |k| < 1e-5
+    is skipped)."""
     e = np.float32(eta)
-    truth, k = _fresnel64(float(cos_i), float(e))
-    if abs(k) < 1e-5:
-        return
-    r = float(fresnel(jnp.float32(cos_i), jnp.float32(e)).r)
-    assert abs(r - truth) < 1e-3, (cos_i, eta, r, truth)
+    truth, k = _fresnel64(cos_i, float(e))
+    r = np.asarray(fresnel(jnp.asarray(cos_i), jnp.full(cos_i.shape, e)).r, np.float64)
+    bad = (np.abs(k) >= 1e-5) & ~(np.abs(r - truth) < 1e-3)
+    assert not bad.any(), (cos_i[bad][:5], eta, r[bad][:5], truth[bad][:5])

@@ -11,6 +11,9 @@ import jaxrt
 from jaxrt import parallel, render
 from jaxrt.parallel import RenderInterrupted
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("parallel")
+
 
 @pytest.fixture(scope="module")
 def fig29():

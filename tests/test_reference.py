@@ -14,6 +14,9 @@ import pytest
 import jaxrt
 import reference as ref
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("reference")
+
 SIZE = 64
 
 #: Figures of the report rendered here: flat colour (2), a turned and moved

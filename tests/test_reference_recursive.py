@@ -21,6 +21,9 @@ import pytest
 import jaxrt
 import reference as ref
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("reference_recursive")
+
 SIZE = 32
 
 #: ``(figure, model)``: mirrors (16), refraction only (17), smoked glass

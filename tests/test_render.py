@@ -8,6 +8,9 @@ import jaxrt
 from jaxrt import Settings, compiled_count, render, render_image
 from tests._jaxpr import scopes_of
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("render")
+
 SIZE = 24  # tiny frames: these tests are about programs, not pictures
 
 

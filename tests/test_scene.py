@@ -85,11 +85,14 @@ def test_unknown_preset_lists_the_known_ones():
         jaxrt.get_preset("fig99")
 
 
-def test_every_preset_builds_and_renders_finite(tmp_path):
-    for name in jaxrt.PRESETS:
-        p = jaxrt.get_preset(name, 6, 6)
-        image = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
-        assert np.isfinite(image).all() and image.max() > 0, name
+@pytest.mark.parametrize("name", sorted(jaxrt.PRESETS))
+def test_every_preset_builds_and_renders_finite(name):
+    # One test per preset, so pytest-xdist spreads their compiles over the workers and a
+    # failure names the preset. Presets with the same scene shapes, kinds and settings
+    # (fig07-fig12, the camera moves) share one compiled program.
+    p = jaxrt.get_preset(name, 6, 6)
+    image = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
+    assert np.isfinite(image).all() and image.max() > 0, name
 
 
 @pytest.mark.parametrize(

@@ -29,6 +29,9 @@ ROOT = pathlib.Path(__file__).parent.parent
 sys.path.insert(0, str(ROOT / "docs"))
 import _hooks  # noqa: E402  (docs/_hooks.py: what the build generates)
 
+# Its tests share module-scoped fixtures: pytest-xdist (--dist loadgroup) keeps them on one worker.
+pytestmark = pytest.mark.xdist_group("site")
+
 BUILD_TIMEOUT_S = 600  # a hung build fails; not a speed check
 
 
