@@ -131,3 +131,64 @@ def fresnel_schlick(cos_i: Scalar, eta: Scalar) -> Scalar:
     k = cos2_transmitted(cos_i, eta)
     cos = jnp.where(eta > 1.0, jnp.sqrt(jnp.maximum(k, 0.0)), cos_i)
     return jnp.where(k <= 0, 1.0, r0 + (1.0 - r0) * (1.0 - cos) ** 5)
+
+
+def fresnel_conductor(cos_i: Scalar, eta: Scalar, k: Scalar) -> Scalar:
+    """Exact unpolarised Fresnel reflectance of a smooth conductor of complex index ``eta + i k``
+    (relative to the outside medium), for ``cos_i`` in ``[0, 1]``.
+
+    The closed form of pbrt-v3 ``FrConductor`` (after Born & Wolf): with
+    ``s2 = 1 - cos^2``, ``t0 = eta^2 - k^2 - s2``, ``a2b2 = sqrt(t0^2 + 4 eta^2 k^2)``,
+    ``a = sqrt((a2b2 + t0) / 2)``,
+    ``Rs = (a2b2 + cos^2 - 2 a cos) / (a2b2 + cos^2 + 2 a cos)`` and
+    ``Rp = Rs (cos^2 a2b2 + s2^2 - 2 a cos s2) / (cos^2 a2b2 + s2^2 + 2 a cos s2)``,
+    ``R = (Rs + Rp) / 2``. At normal incidence ``((eta - 1)^2 + k^2) / ((eta + 1)^2 + k^2)``;
+    1 at grazing incidence; ``eta = 0, k = 1`` (Mitsuba's ``none``) reflects everything at
+    every angle. Broadcasts (an RGB colour is three calls or ``(..., 3)`` arrays).
+    """
+    c = jnp.clip(cos_i, 0.0, 1.0)
+    c2 = c * c
+    s2 = 1.0 - c2
+    e2, k2 = eta * eta, k * k
+    t0 = e2 - k2 - s2
+    a2b2 = jnp.sqrt(t0 * t0 + 4.0 * e2 * k2)
+    a = jnp.sqrt(jnp.maximum(0.5 * (a2b2 + t0), 0.0))
+    t1 = a2b2 + c2
+    t2 = 2.0 * a * c
+    def ratio(num, den):  # 0/0 only for eta = k = 0 at normal incidence: a perfect reflector
+        return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 1.0)
+    rs = ratio(t1 - t2, t1 + t2)
+    t3 = c2 * a2b2 + s2 * s2
+    t4 = t2 * s2
+    rp = rs * ratio(t3 - t4, t3 + t4)
+    return 0.5 * (rs + rp)
+
+
+#: Gauss-Legendre nodes and weights on [0, 1] for :func:`fresnel_diffuse_reflectance` (16 points).
+def _gauss_legendre_01(n: int = 16):
+    import numpy as np
+
+    x, w = np.polynomial.legendre.leggauss(n)
+    return tuple(float(v) for v in 0.5 * (x + 1.0)), tuple(float(v) for v in 0.5 * w)
+
+
+_GL_X, _GL_W = _gauss_legendre_01()
+
+
+def fresnel_diffuse_reflectance(eta: Scalar) -> Scalar:
+    """Hemispherical average of the Fresnel reflectance for light arriving from the ``n_from`` side
+    (``eta = n_from / n_to``): ``F_dr = int_0^1 F(cos, eta) 2 cos dcos``.
+
+    For ``eta <= 1`` (from the less dense side) the integrand is smooth and a
+    16-point Gauss-Legendre rule gives it to about 1e-5; for ``eta > 1`` total
+    internal reflection makes it kink, so the reciprocity identity
+    ``1 - F_dr(eta) = (1 - F_dr(1 / eta)) / eta^2`` (light arriving from inside
+    at every angle over what reaches it from outside) is used instead. Used by
+    ``plastic``'s coating (Mitsuba's ``fresnel_diffuse_reflectance`` uses
+    polynomial fits of the same integral).
+    """
+    outer = jnp.minimum(eta, 1.0 / eta)  # the ratio seen from the less dense side
+    f_out = 0.0
+    for x, w in zip(_GL_X, _GL_W):
+        f_out = f_out + (2.0 * w * x) * fresnel_dielectric(x, outer).r
+    return jnp.where(eta <= 1.0, f_out, 1.0 - (1.0 - f_out) / (eta * eta))

@@ -347,9 +347,28 @@ def make_material(kind: str = "diffuse", albedo=(0.75, 0.75, 0.75), **params) ->
 
     ``kind`` is a registered material (:data:`jaxrt.materials.KINDS`); the
     other keywords are its parameters (e.g. ``ior``, ``reflectance``,
-    ``absorption``); left out, a parameter takes its default.
+    ``absorption``, ``alpha``) or a named preset of its kind (conductors'
+    ``metal="gold"``, see ``docs/materials.md``); left out, a parameter takes
+    its default.
     """
     return dict(kind=kind, albedo=albedo, **params)
+
+
+def _expand_presets(i: int, kind: str, m: Mapping) -> dict:
+    """Row ``m`` with its kind's named presets (e.g. ``metal="gold"``) replaced by their
+    parameters; parameters the row gives itself win."""
+    from . import materials as registry
+
+    out = dict(m)
+    for field_name, named in registry.get(kind).presets.items():
+        if field_name not in out:
+            continue
+        choice = out.pop(field_name)
+        if not isinstance(choice, str) or choice not in named:
+            raise SceneError(f"materials[{i}].{field_name}: unknown {field_name} {choice!r}; "
+                             f"use one of {', '.join(named)}")
+        out = {**named[choice], **out}
+    return out
 
 
 def _material_rows(materials: Sequence[dict]) -> tuple[tuple[str, ...], dict]:
@@ -369,23 +388,28 @@ def _material_rows(materials: Sequence[dict]) -> tuple[tuple[str, ...], dict]:
                 f"materials[{i}].kind: unknown material {kind!r}; use one of {', '.join(registry.KINDS)}"
             )
         kinds.append(kind)
+        m = _expand_presets(i, kind, m)
         own = {p.name for p in registry.get(kind).params}
         for key in sorted(m, key=str):  # a misspelt key would otherwise be ignored and its default used
             if key != "kind" and key not in declared:
                 raise SceneError(f"materials[{i}]: unknown field {key!r}; a {kind} material has kind"
-                                 f"{''.join(', ' + p for p in sorted(own))}")
+                                 f"{''.join(', ' + p for p in sorted(own | set(registry.get(kind).presets)))}")
         for name, p in declared.items():
             field_name = f"materials[{i}].{name}"
             raw = m.get(name, p.default)
             if p.size == 3:
                 v = _vec3(field_name, raw, nonnegative=p.lo >= 0)
+                if (v > p.hi).any():
+                    raise SceneError(f"{field_name}: {v.tolist()} has a component above {p.hi:g}; "
+                                     f"{p.fix or f'use values in [{p.lo:g}, {p.hi:g}]'}")
             else:
-                fix = "use an index of refraction >= 1, e.g. 1.52" if name == "ior" else f"use a number in [{p.lo}, {p.hi}]"
+                fix = "use an index of refraction >= 1, e.g. 1.52" if name == "ior" else (
+                    p.fix or f"use a number in [{p.lo}, {p.hi}]")
                 v = _scalar(field_name, raw, fix)
                 if name == "ior" and v < p.lo:
                     raise SceneError(f"{field_name}: {v} is not an index of refraction; use a value >= 1")
                 if not (p.lo <= v <= p.hi):
-                    raise SceneError(f"{field_name}: {v} is outside [{p.lo}, {p.hi}]; use a fraction")
+                    raise SceneError(f"{field_name}: {v} is outside [{p.lo}, {p.hi}]; {p.fix or 'use a fraction'}")
             values[name].append(v)
     return tuple(kinds), {k: np.asarray(v, np.float64) for k, v in values.items()}
 

@@ -41,6 +41,8 @@ class Param(NamedTuple):
     lo: float
     hi: float
     doc: str
+    #: The fix a validation error suggests (``""``: "use a number in [lo, hi]").
+    fix: str = ""
 
 
 class Interaction(NamedTuple):
@@ -100,13 +102,23 @@ class Material:
     continues: ClassVar[bool] = False
     #: Needs the refraction geometry (:class:`Refraction`).
     refracts: ClassVar[bool] = False
+    #: Named parameter sets a scene may give instead of numbers: ``{field: {name: {param: value}}}``,
+    #: e.g. conductors' ``metal="gold"`` (expanded by :func:`jaxrt.make_scene`; explicit
+    #: parameters win over the preset's).
+    presets: ClassVar[dict[str, dict[str, dict[str, Any]]]] = {}
 
     def lobes(self, it: Interaction) -> Lobes:
         """The Whitted answer for a batch of hits: :class:`Lobes` (local, reflect, refract, emitted)."""
         raise NotImplementedError
 
-    def sample(self, it: Interaction, u1: Array, u2: Array) -> BSDFSample:
-        """Sample a direction from uniform numbers ``u1, u2`` ``(B,)``: a :class:`BSDFSample`."""
+    def sample(self, it: Interaction, u1: Array, u2: Array, u3: Array | None = None) -> BSDFSample:
+        """Sample a direction from uniform numbers ``u1, u2`` ``(B,)``: a :class:`BSDFSample`.
+
+        ``u3`` is a third uniform for kinds that choose a lobe after sampling a
+        microfacet (``rough_dielectric``); an integrator that has one passes it,
+        otherwise those kinds derive it from ``u1, u2`` (:func:`third_uniform`).
+        Every other kind ignores it.
+        """
         raise NotImplementedError
 
     def eval(self, it: Interaction, wi: V3) -> V3:
@@ -118,15 +130,34 @@ class Material:
         raise NotImplementedError
 
 
+def third_uniform(u1: Array, u2: Array) -> Array:
+    """A uniform in ``[0, 1)`` from the bits of two others, for a kind that needs a third
+    number when the integrator passed only two: a :func:`jaxrt.sampling.hash_ints` of
+    their float32 bit patterns, so it is decorrelated from both and the same on
+    every run."""
+    import jax
+
+    from ..sampling import hash_ints
+
+    bits = hash_ints(jax.lax.bitcast_convert_type(u1.astype("float32"), "uint32"),
+                     jax.lax.bitcast_convert_type(u2.astype("float32"), "uint32")) >> 8
+    return bits.astype("float32") * (1.0 / (1 << 24))
+
+
+from .blend import Blend  # noqa: E402
+from .conductor import Conductor, RoughConductor  # noqa: E402
+from .dielectric import Dielectric, RoughDielectric  # noqa: E402
 from .diffuse import Diffuse, diffuse_colour  # noqa: E402
 from .emitter import Emitter  # noqa: E402
 from .glass import Glass, GlassFresnel  # noqa: E402
 from .mirror import Mirror  # noqa: E402
+from .plastic import Plastic  # noqa: E402
 from .semi_specular import SemiSpecular  # noqa: E402
 
-#: Every material kind by name, in the report's order.
+#: Every material kind by name: the report's in its order, then the physical ones (issue 14).
 REGISTRY: dict[str, Material] = {m.name: m for m in (
     Diffuse(), Mirror(), Glass(), GlassFresnel(), SemiSpecular(), Emitter(),
+    Conductor(), RoughConductor(), Dielectric(), RoughDielectric(), Plastic(), Blend(),
 )}
 
 #: The kind names (``make_material(kind=...)``).

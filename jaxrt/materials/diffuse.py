@@ -37,7 +37,7 @@ class Diffuse(Material):
     def pdf(self, it: Interaction, wi: V3) -> jnp.ndarray:
         return jnp.maximum(dot(wi, it.srf.normal), 0.0) / jnp.pi
 
-    def sample(self, it: Interaction, u1, u2) -> BSDFSample:
+    def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         wi, pdf = cosine_hemisphere(it.srf.normal, u1, u2)
         # f cos / pdf = (rho / pi) cos / (cos / pi) = rho
         return BSDFSample(wi, it.param("albedo"), pdf, jnp.zeros_like(pdf, bool))

@@ -54,13 +54,22 @@ class _Dielectric(Material):
         reflect, refract = self._split(it)
         return Lobes(reflect=reflect, refract=refract)
 
-    def sample(self, it: Interaction, u1, u2) -> BSDFSample:
-        """One of the two delta lobes, chosen in proportion to its weight; the weight is their sum."""
+    def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
+        """One of the two delta lobes, chosen in proportion to its weight; the weight is their sum.
+
+        With ``model="physical"`` a refracted sample also carries the radiance
+        scaling ``eta^2`` across the boundary (see :mod:`jaxrt.materials.dielectric`);
+        ``model="report"`` and :meth:`lobes` keep the report's plain shares.
+        """
         reflect, refract = self._split(it)
         total = reflect + refract
         pick_reflect = u1 * total < reflect
         d = where(pick_reflect, optics.reflect(it.d, it.srf.normal), it.refraction.direction)
-        return BSDFSample(d, V3(total, total, total), jnp.zeros_like(total), jnp.ones_like(total, bool))
+        w = total
+        if it.model == "physical":
+            eta = it.refraction.eta
+            w = jnp.where(pick_reflect, total, total * eta * eta)
+        return BSDFSample(d, V3(w, w, w), jnp.zeros_like(total), jnp.ones_like(total, bool))
 
 
 class Glass(_Dielectric):

@@ -25,7 +25,7 @@ class Mirror(Material):
     def pdf(self, it: Interaction, wi: V3):
         return jnp.zeros_like(it.srf.t)
 
-    def sample(self, it: Interaction, u1, u2) -> BSDFSample:
+    def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         one = jnp.ones_like(it.srf.t)
         return BSDFSample(optics.reflect(it.d, it.srf.normal), V3(one, one, one), jnp.zeros_like(one),
                           jnp.ones_like(one, bool))

@@ -33,7 +33,7 @@ class SemiSpecular(Material):
     def pdf(self, it: Interaction, wi: V3):
         return Diffuse().pdf(it, wi) * it.param("reflectance")
 
-    def sample(self, it: Interaction, u1, u2) -> BSDFSample:
+    def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         r = it.param("reflectance")
         diffuse = u1 < r
         u1 = jnp.where(diffuse, u1 / jnp.where(r > 0, r, 1.0), (u1 - r) / jnp.where(r < 1, 1.0 - r, 1.0))
