@@ -107,6 +107,7 @@ nav:
       - architecture.md
       - conventions.md
       - scenes.md
+      - materials.md
       - cornell-box.md
       - report-notes.md
       - antialiasing.md

@@ -55,6 +55,10 @@ def test_lobes_are_shares_of_one_and_conserve_energy(kind, model):
     assert (total <= 1 + 1e-6).all()
     if kind == "emitter":
         assert lob.emitted is not None and total.max() == 0
+    elif kind == "plastic":
+        # The coat reflects F_o; the base shows a share (1 - F_o)(1 - F_int) / (1 - F_int rho) < 1 - F_o
+        # of its albedo (the light the coating keeps inside and the base absorbs is lost).
+        assert (refl > 0.03).all() and (local > 0).all() and (total < 1).all()
     elif kind in ("glass", "glass_fresnel"):
         # No absorption by default: what is not reflected is refracted.
         np.testing.assert_allclose(total, 1.0, atol=1e-6)
