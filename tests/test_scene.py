@@ -56,7 +56,7 @@ def test_scene_is_a_pytree_with_static_material_kinds():
         (dict(spheres_center=[[0, 0, 0]], spheres_radius=[0.0]), r"spheres_radius\[0\]"),
         (dict(spheres_center=[[0, 0, np.inf]], spheres_radius=[1.0]), r"spheres_center\[0, 2\]"),
         (dict(spheres_center=[[0, 0, 0]], spheres_radius=[1.0, 2.0]), "spheres_radius: expected 1"),
-        (dict(materials=[make_material("plastic")]), r"materials\[0\].kind: unknown material 'plastic'"),
+        (dict(materials=[make_material("velvet")]), r"materials\[0\].kind: unknown material 'velvet'"),
         (dict(materials=[make_material(albedo=(1, -1, 0))]), r"materials\[0\].albedo.*negative"),
         (dict(materials=[make_material(ior=0.5)]), r"materials\[0\].ior"),
         (dict(materials=[make_material(reflectance=1.5)]), r"materials\[0\].reflectance"),
