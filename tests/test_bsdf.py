@@ -46,34 +46,47 @@ def _wo(theta_deg: float, inside: bool = False) -> np.ndarray:
     return np.array([np.sin(t), 0.0, -np.cos(t) if inside else np.cos(t)])
 
 
+@functools.cache
+def _kernels(kind: str):
+    """Jitted ``sample`` and ``eval``/``pdf`` of one kind, the material table an argument (so every
+    parameter set of a kind shares one compile per batch shape)."""
+    m = materials.get(kind)
+
+    def interaction(table, d: V3):
+        z = jnp.zeros_like(d.x)
+        one = jnp.ones_like(d.x)
+        n = V3(z, z, one)
+        srf = Surface(V3(z, z, z), face_forward(n, d), n, jnp.zeros(d.x.shape, jnp.int32),
+                      jnp.ones(d.x.shape, bool), one, one, jnp.zeros(d.x.shape, jnp.int32), table)
+        refraction = optics.refraction(d, n, srf.param("ior")) if m.refracts else None
+        return materials.Interaction(srf, d, "physical", refraction, None)  # no emitters here
+
+    @jax.jit
+    def sample(table, d, u):
+        s = m.sample(interaction(table, V3.of(d)), u[:, 0], u[:, 1], u[:, 2])
+        return s.direction.stack(), s.weight.stack(), s.pdf, s.delta
+
+    @jax.jit
+    def eval_pdf(table, d, wi):
+        it = interaction(table, V3.of(d))
+        return m.eval(it, V3.of(wi)).stack(), m.pdf(it, V3.of(wi))
+
+    return sample, eval_pdf
+
+
 class _Case:
     """One material row (kind and parameters) with jitted ``sample`` and ``eval``/``pdf`` over a batch
     of hits on the plane z = 0 (outward normal +z), at the hit's incoming direction ``d = -wo``."""
 
     def __init__(self, kind: str, **params):
         self.kind, self.m = kind, materials.get(kind)
-        self.scene = jaxrt.make_scene(triangles=[[[0, 0, 0], [1, 0, 0], [0, 1, 0]]],
-                                      materials=[jaxrt.make_material(kind, **params)])
-        self.table = np.concatenate([np.zeros((1, 6), np.float32), np.asarray(self.scene.materials.param_table())], 1)
-        self.sample = jax.jit(lambda d, u: self._sample(d, u))
-        self.eval_pdf = jax.jit(lambda d, wi: self._eval_pdf(d, wi))
-
-    def interaction(self, d: V3):
-        z = jnp.zeros_like(d.x)
-        one = jnp.ones_like(d.x)
-        n = V3(z, z, one)
-        srf = Surface(V3(z, z, z), face_forward(n, d), n, jnp.zeros(d.x.shape, jnp.int32), jnp.ones(d.x.shape, bool),
-                      one, one, jnp.zeros(d.x.shape, jnp.int32), jnp.asarray(self.table))
-        refraction = optics.refraction(d, n, srf.param("ior")) if self.m.refracts else None
-        return materials.Interaction(srf, d, "physical", refraction, self.scene)
-
-    def _sample(self, d, u):
-        s = self.m.sample(self.interaction(V3.of(d)), u[:, 0], u[:, 1], u[:, 2])
-        return s.direction.stack(), s.weight.stack(), s.pdf, s.delta
-
-    def _eval_pdf(self, d, wi):
-        it = self.interaction(V3.of(d))
-        return self.m.eval(it, V3.of(wi)).stack(), self.m.pdf(it, V3.of(wi))
+        scene = jaxrt.make_scene(triangles=[[[0, 0, 0], [1, 0, 0], [0, 1, 0]]],
+                                 materials=[jaxrt.make_material(kind, **params)])
+        self.table = jnp.asarray(np.concatenate([np.zeros((1, 6), np.float32),
+                                                 np.asarray(scene.materials.param_table())], 1))
+        self._sample_k, self._eval_k = _kernels(kind)
+        self.sample = functools.partial(self._sample_k, self.table)
+        self.eval_pdf = functools.partial(self._eval_k, self.table)
 
     def run_sample(self, wo: np.ndarray, n: int = N_SAMPLES, seed: int = 0):
         d = np.broadcast_to(-wo, (n, 3)).astype(np.float32)
@@ -178,6 +191,13 @@ def test_sampling_matches_pdf_chi2(name, theta, inside):
     obs_delta = [np.sum(valid & delta & same_side), np.sum(valid & delta & ~same_side)]
     expected = N_SAMPLES * _cell_integrals(c, wo).ravel()
     exp_delta = [N_SAMPLES * s for s in _delta_shares(name, wo)]
+    per_test = 1 - (1 - ALPHA_SIG) ** (1 / len(CHI2))  # Sidak
+    # The delta shares on their own too (one cell among hundreds weighs little in the chi-square):
+    # binomial counts within the two-sided z of the same significance.
+    z = stats.norm.isf(per_test / 2)
+    for o_d, e_d in zip(obs_delta, exp_delta):
+        q = e_d / N_SAMPLES
+        assert abs(o_d - e_d) <= z * np.sqrt(N_SAMPLES * q * (1 - q)) + 1e-9, f"delta share {o_d} vs {e_d:.1f}"
     observed = np.concatenate([hist.ravel(), obs_delta, [np.sum(~valid)]])
     expected = np.concatenate([expected, exp_delta, [N_SAMPLES - expected.sum() - sum(exp_delta)]])
     expected = np.maximum(expected, 0.0)
@@ -200,15 +220,20 @@ def test_sampling_matches_pdf_chi2(name, theta, inside):
         return
     chi2 = np.sum((o_c - e_c) ** 2 / e_c)
     p_value = stats.chi2.sf(chi2, len(e_c) - 1)
-    per_test = 1 - (1 - ALPHA_SIG) ** (1 / len(CHI2))  # Sidak
     assert p_value > per_test, f"chi2 {chi2:.1f} on {len(e_c) - 1} dof: p = {p_value:.2e}"
+
+
+@functools.cache
+def _leggauss(n: int):
+    """Gauss-Legendre nodes and weights on [-1, 1] (cached: numpy solves an eigenproblem, O(n^3))."""
+    return np.polynomial.legendre.leggauss(n)
 
 
 def _sphere_quadrature(n_cos: int = 96, n_phi: int = 96, lo: float = -1.0, hi: float = 1.0):
     """Directions and weights of a Gauss-Legendre rule over ``cos`` in ``[lo, hi]`` and ``phi``."""
-    x, w = np.polynomial.legendre.leggauss(n_cos)
+    x, w = _leggauss(n_cos)
     cos, wc = lo + (hi - lo) * 0.5 * (x + 1), (hi - lo) * 0.5 * w
-    xp, wp = np.polynomial.legendre.leggauss(n_phi)
+    xp, wp = _leggauss(n_phi)
     phi, wph = np.pi * (xp + 1), np.pi * wp
     C, P = np.meshgrid(cos, phi, indexing="ij")
     s = np.sqrt(np.maximum(1 - C**2, 0))
@@ -310,7 +335,7 @@ def _albedo_reference(name: str, wo: np.ndarray) -> np.ndarray:
     if kind == "plastic":
         rho, ior = np.asarray(p["albedo"]), p["ior"]
         F_o = float(ref.fresnel(abs(wo[2]), ior))
-        x, wx = np.polynomial.legendre.leggauss(400)
+        x, wx = _leggauss(200)
         c = 0.5 * (x + 1)
         F_ext = (ref.fresnel(c, ior) * 2 * c * 0.5 * wx).sum()
         F_int = 1 - (1 - F_ext) / ior**2
@@ -356,30 +381,33 @@ def test_smooth_dielectric_scales_refracted_radiance_by_eta_squared(name):
 
 def test_conductor_fresnel_known_values():
     c = np.linspace(0, 1, 257)
+    fresnel = jax.jit(optics.fresnel_conductor)
     for name in ("gold", "copper", "silver", "aluminium"):
         m = metals.METALS[name]
         for e, k in zip(m["eta"], m["k"]):
-            got = np.asarray(optics.fresnel_conductor(jnp.asarray(c, jnp.float32), e, k), np.float64)
+            got = np.asarray(fresnel(jnp.asarray(c, jnp.float32), jnp.float32(e), jnp.float32(k)), np.float64)
             # against the complex amplitude coefficients in float64: float32 rounding
             np.testing.assert_allclose(got, ref.fresnel(c, complex(e, k)), rtol=1e-5, atol=1e-6)
             np.testing.assert_allclose(got[-1], ((e - 1) ** 2 + k**2) / ((e + 1) ** 2 + k**2), rtol=1e-6)
             assert got[0] == 1.0
     # a real index is a dielectric: the same as fresnel_dielectric (from outside, eta = 1 / n)
-    np.testing.assert_allclose(np.asarray(optics.fresnel_conductor(jnp.asarray(c), 1.5, 0.0)),
-                               np.asarray(optics.fresnel_dielectric(jnp.asarray(c), 1 / 1.5).r), atol=2e-6)
+    c32 = jnp.asarray(c, jnp.float32)
+    np.testing.assert_allclose(np.asarray(fresnel(c32, jnp.float32(1.5), jnp.float32(0.0))),
+                               np.asarray(jax.jit(optics.fresnel_dielectric)(c32, 1 / 1.5).r), atol=2e-6)
     # "none" (eta 0, k 1) reflects everything at every angle
-    np.testing.assert_allclose(np.asarray(optics.fresnel_conductor(jnp.asarray(c), 0.0, 1.0)), 1.0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(fresnel(c32, jnp.float32(0.0), jnp.float32(1.0))), 1.0, atol=1e-6)
 
 
 @pytest.mark.parametrize("alpha", [0.05, 0.3, 1.0])
 def test_ggx_is_normalised(alpha):
     """``int D(m) cos theta_m dm = 1`` and, for two ``wo``, ``int D_wo(m) dm = 1`` (Heitz 2014 eq. 4, 2018)."""
     # cos theta_m on a grid dense near 1 (the peak of a small alpha): 1 - 10^x
-    x, wx = np.polynomial.legendre.leggauss(400)
+    x, wx = _leggauss(200)
     u = 10.0 ** (-9 + 4.5 * (x + 1))  # 1 - cos in [1e-9, 1]
     wu = wx * 4.5 * np.log(10) * u
     cos = 1 - u
-    D = np.asarray(mf.ggx_d(V3(jnp.zeros(len(u)), jnp.sqrt(1 - jnp.asarray(cos) ** 2), jnp.asarray(cos)), alpha))
+    sin = np.sqrt(1 - cos**2)
+    D = np.asarray(jax.jit(mf.ggx_d)(V3.of(jnp.asarray(np.stack([0 * cos, sin, cos], -1), jnp.float32)), alpha))
     # float32 D on a float64 rule: 1e-4
     np.testing.assert_allclose((2 * np.pi * D * cos * wu).sum(), 1.0, rtol=1e-4)
     np.testing.assert_allclose(D, ref.ggx_d(cos, alpha), rtol=1e-4)
@@ -387,23 +415,27 @@ def test_ggx_is_normalised(alpha):
     m = V3.of(jnp.asarray(dirs, jnp.float32))
     for theta in (30.0, 75.0):
         wo = _wo(theta)
-        pdf = np.asarray(mf.visible_normal_pdf(V3(*map(jnp.float32, wo)), m, alpha), np.float64)
+        pdf = np.asarray(jax.jit(mf.visible_normal_pdf)(V3(*map(jnp.float32, wo)), m, alpha), np.float64)
         tol = 1e-3 if alpha >= 0.3 else 2e-2  # alpha = 0.05 is a spike this rule only roughly resolves
         np.testing.assert_allclose((pdf * w).sum(), 1.0, rtol=tol)
     wo, wi = _pairs(1000, 7)
-    g = np.asarray(mf.smith_g2(V3.of(jnp.asarray(wo, jnp.float32)), V3.of(jnp.asarray(wi, jnp.float32)), alpha))
+    g = np.asarray(jax.jit(mf.smith_g2)(V3.of(jnp.asarray(wo, jnp.float32)), V3.of(jnp.asarray(wi, jnp.float32)),
+                                        alpha))
     np.testing.assert_allclose(g, ref.g2(wo, wi, alpha), rtol=1e-5)
 
 
 def test_fresnel_diffuse_reflectance():
-    x, w = np.polynomial.legendre.leggauss(2000)
-    c = 0.5 * (x + 1)
+    x, w = _leggauss(200)
     etas = np.array([1 / 1.5, 1 / 1.33, 1.33, 1.5, 2.0])
     got = np.asarray(jax.jit(optics.fresnel_diffuse_reflectance)(jnp.asarray(etas, jnp.float32)))
     for eta, g in zip(etas, got):
-        # reference: light from the n_from side, eta = n_from / n_to, i.e. relative index 1 / eta
-        expected = (ref.fresnel(c, 1 / eta) * 2 * c * 0.5 * w).sum()
-        # 16-point rule in float32 against a 2000-point float64 one (TIR's kink by the identity)
+        # reference: light from the n_from side, eta = n_from / n_to, i.e. relative index 1 / eta;
+        # from the dense side everything below the critical cosine is reflected (the kink), so
+        # integrate the rest with its own rule
+        c_crit = np.sqrt(1 - 1 / eta**2) if eta > 1 else 0.0
+        c = c_crit + (1 - c_crit) * 0.5 * (x + 1)
+        expected = c_crit**2 + (ref.fresnel(c, 1 / eta) * 2 * c * (1 - c_crit) * 0.5 * w).sum()
+        # 8-point rule in float32 against a 200-point float64 one
         np.testing.assert_allclose(g, expected, atol=2e-4)
 
 
@@ -413,7 +445,7 @@ def test_blend_at_zero_roughness_is_semi_specular():
     a = _Case("blend", albedo=(0.6, 0.5, 0.4), reflectance=0.6, alpha=0.0)
     b = case("semi_specular")
     wo = _wo(40.0)
-    sa, sb = a.run_sample(wo, n=EVAL_ROWS), b.run_sample(wo, n=EVAL_ROWS)
+    sa, sb = a.run_sample(wo), b.run_sample(wo)
     for x, y in zip(sa, sb):
         np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)  # the same float32 computations
     wo, wi = _pairs(EVAL_ROWS, 8)
