@@ -164,7 +164,8 @@ def fresnel_conductor(cos_i: Scalar, eta: Scalar, k: Scalar) -> Scalar:
     return 0.5 * (rs + rp)
 
 
-# Gauss-Legendre nodes and weights on [0, 1] for :func:`fresnel_diffuse_reflectance` (8 points: 6e-8 from the exact integral for indices 1.2-2.4, below float32 rounding).
+# Gauss-Legendre nodes and weights on [0, 1] for fresnel_diffuse_reflectance: 8 points are
+# 6e-8 from the exact integral for indices 1.2-2.4, below float32 rounding.
 def _gauss_legendre_01(n: int = 8):
     import numpy as np
 
