@@ -501,3 +501,17 @@ def test_metal_colours_from_the_spectra():
         e, kk = np.asarray(metals.METALS[name]["eta"]), np.asarray(metals.METALS[name]["k"])
         np.testing.assert_allclose(((e - 1) ** 2 + kk**2) / ((e + 1) ** 2 + kk**2), metals.normal_reflectance_rgb(name),
                                    rtol=0.06)
+
+
+def test_third_uniform_is_uniform_and_independent():
+    """The ``u3`` a kind derives when an integrator passes two numbers: uniform on [0, 1)
+    (Kolmogorov-Smirnov, 1.63 / sqrt(n) is the 1 % critical value) and uncorrelated with its inputs
+    (|r| < 4 / sqrt(n), four standard errors of a correlation of independent numbers)."""
+    n = 100_000
+    u1, u2 = jax.random.uniform(jax.random.key(11), (2, n))
+    u3 = np.asarray(jax.jit(materials.third_uniform)(u1, u2), np.float64)
+    assert u3.min() >= 0 and u3.max() < 1
+    ks = np.max(np.abs(np.sort(u3) - np.arange(1, n + 1) / n))
+    assert ks < 1.63 / np.sqrt(n)
+    for u in (u1, u2):
+        assert abs(np.corrcoef(np.asarray(u), u3)[0, 1]) < 4 / np.sqrt(n)
