@@ -17,6 +17,18 @@ from ._types import Array, Scalar
 from .vec import V3, dot, where
 
 
+def sqrt_positive(k):
+    """``sqrt(max(k, 0))`` with a finite derivative everywhere (zero for ``k <= 0``).
+
+    Written ``where(k > 0, sqrt(where(k > 0, k, 1)), 0)``: the same numbers as
+    ``sqrt(max(k, 0))``, but reverse mode through ``sqrt(max(k, 0))`` at total
+    internal reflection multiplies sqrt's infinite slope at 0 by max's zero
+    slope, a NaN that reaches every gradient of the frame.
+    """
+    positive = k > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, k, 1.0)), 0.0)
+
+
 def reflect(d: V3, n: V3) -> V3:
     """Eq. 7: ``d - 2 (n.d) n``. Keeps length and the angle to ``n``; an involution."""
     return d - (2.0 * dot(n, d)) * n
@@ -89,7 +101,7 @@ def refract(d: V3, n: V3, eta: Scalar) -> tuple[V3, Array]:
     cos_i = jnp.clip(-dot(d, n), 0.0, 1.0)
     k = cos2_transmitted(cos_i, eta)
     tir = k < 0
-    t = eta * d + (eta * cos_i - jnp.sqrt(jnp.maximum(k, 0.0))) * n
+    t = eta * d + (eta * cos_i - sqrt_positive(k)) * n
     return where(tir, reflect(d, n), t), tir
 
 
@@ -113,7 +125,7 @@ def fresnel_dielectric(cos_i: Scalar, eta: Scalar) -> Fresnel:
     cos_i = jnp.clip(cos_i, 0.0, 1.0)
     k = cos2_transmitted(cos_i, eta)
     tir = k <= 0
-    cos_t = jnp.sqrt(jnp.maximum(k, 0.0))
+    cos_t = sqrt_positive(k)
     def ratio(a, b):
         den = a + b
         return jnp.where(den > 0, (a - b) / jnp.where(den > 0, den, 1.0), 1.0)
@@ -129,5 +141,5 @@ def fresnel_schlick(cos_i: Scalar, eta: Scalar) -> Scalar:
     cos_i = jnp.clip(cos_i, 0.0, 1.0)
     r0 = jnp.square((eta - 1.0) / (eta + 1.0))
     k = cos2_transmitted(cos_i, eta)
-    cos = jnp.where(eta > 1.0, jnp.sqrt(jnp.maximum(k, 0.0)), cos_i)
+    cos = jnp.where(eta > 1.0, sqrt_positive(k), cos_i)
     return jnp.where(k <= 0, 1.0, r0 + (1.0 - r0) * (1.0 - cos) ** 5)

@@ -54,6 +54,10 @@ def render_points(scene: Scene, camera: Camera, settings: Settings, px, py, pixe
     primitives whose image misses the rows of the batch's pixels.
     """
     intersector = make_intersector(settings.kernel, settings.method, scene)
+    if settings.gradients != "off":  # static: the forward program is untouched
+        from .diff import Differentiable
+
+        intersector = Differentiable(intersector)
     integrator = integrators.choose(scene, settings)  # static: a diffuse scene compiles no bounce loop
     rows = None
     if in_pixel:  # two integer reductions over ids, not over positions still to be computed

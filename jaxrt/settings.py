@@ -19,6 +19,7 @@ SHADINGS = ("flat", "direct")
 METHODS = ("inverse", "moller-trumbore", "watertight")
 MODELS = ("report", "physical")
 BRANCHINGS = ("tree", "stochastic")
+GRADIENTS = ("off", "interior")
 MAX_SPP = 1 << 16
 
 
@@ -66,6 +67,13 @@ class Settings:
       aa: anti-aliasing of edge pixels (§9), an :class:`AntiAliasing` or its
         text form: ``"none"``, ``"uniform"``, ``"jittered:16"``,
         ``"adaptive:3"`` (``":all"`` appended: every pixel).
+      gradients: ``"off"`` (the forward renderer, bit for bit: hit distances
+        carry no derivative and the bounce loops stop early) or
+        ``"interior"`` (for ``jax.grad``: each ray's winning primitive is
+        re-intersected differentiably, the bounce loop runs the dense form
+        with a fixed trip count and a ``jax.checkpoint`` per depth; exact
+        derivatives of every sample's value, zero across silhouettes: see
+        :mod:`jaxrt.diff` for the visibility term and ``docs/gradients.md``).
     """
 
     integrator: str = "auto"
@@ -83,6 +91,7 @@ class Settings:
     compact: int = 16384
     early_exit: bool = True
     aa: AntiAliasing | str = AntiAliasing()
+    gradients: str = "off"
 
     def __post_init__(self):
         from . import accel, integrators
@@ -94,7 +103,7 @@ class Settings:
         object.__setattr__(self, "aa", parse_aa(self.aa))  # one hashable form for the cache key
         for name, allowed in (
             ("integrator", NAMES), ("shading", SHADINGS), ("method", METHODS), ("kernel", KERNELS),
-            ("model", MODELS), ("branching", BRANCHINGS),
+            ("model", MODELS), ("branching", BRANCHINGS), ("gradients", GRADIENTS),
         ):
             value = getattr(self, name)
             if not isinstance(value, str) or value not in allowed:

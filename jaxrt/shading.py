@@ -124,7 +124,7 @@ def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
         else:
             normal = sphere_n
         n2 = dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
-        normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
+        normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(jnp.where(n2 > 0, n2, 1.0)), 0.0)  # no NaN slope at 0
     # (Triangles.normal is unit already.)
     return srf._replace(
         point=point,

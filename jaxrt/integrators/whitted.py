@@ -136,8 +136,8 @@ def _shade_live(scene, p: Paths, ctx, depth, capacity: int):
     and no children."""
     M = p.alive.shape[0]
     order = jnp.nonzero(p.alive, size=M, fill_value=M)[0]  # live slots first
-    z = jnp.zeros((M,), jnp.float32)
-    z2 = jnp.zeros((M, 2), jnp.float32)
+    z = jnp.zeros((M,), p.weight.dtype)
+    z2 = jnp.zeros((M, 2), p.weight.dtype)
     contribution = V3(z, z, z)
     children = Child(V3(z2, z2, z2), V3(z2, z2, z2), z2, jnp.zeros((M, 2), bool))
 
@@ -206,13 +206,18 @@ def bounces_dense(scene, paths: Paths, ctx: Context, rows: Array, k: int, select
     """
     R = rows.shape[0]
     settings = ctx.settings
+    # Reverse mode needs loops of static length (a while loop has no transpose);
+    # each depth is checkpointed, so the backward pass keeps one carry per depth
+    # and recomputes that depth's shading, rather than keeping every depth's
+    # intermediate values (docs/gradients.md has the measured memory).
+    differentiable = settings.gradients != "off"
 
     def body(carry):
         depth, paths, accum, segments, depth_reached = carry
         live = paths.alive.reshape(R, k)
         segments = segments + live.sum(1).astype(jnp.int32)
         depth_reached = jnp.where(live.any(1), depth, depth_reached)
-        if k > 1:  # most slots of a path are empty: trace the live ones only
+        if k > 1 and not differentiable:  # most slots of a path are empty: trace the live ones only
             contribution, ch = _shade_live(scene, paths, ctx, depth, max(R, 1))
         else:
             contribution, ch = _shade_paths(scene, paths, ctx, depth)
@@ -222,10 +227,13 @@ def bounces_dense(scene, paths: Paths, ctx: Context, rows: Array, k: int, select
     def cond(carry):
         return (carry[0] <= settings.max_bounces) & jnp.any(carry[1].alive)
 
-    z = jnp.zeros((R,), jnp.float32)
+    z = jnp.zeros((R,), paths.weight.dtype)
     carry = (jnp.int32(1), paths, V3(z, z, z), jnp.zeros((R,), jnp.int32), jnp.zeros((R,), jnp.int32))
-    if settings.early_exit:
+    if settings.early_exit and not differentiable:
         carry = jax.lax.while_loop(cond, body, carry)
+    elif differentiable:
+        step = jax.checkpoint(body)
+        carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: step(c), carry)
     else:  # a fixed number of iterations: differentiable in reverse mode
         carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: body(c), carry)
     _, paths, accum, segments, depth_reached = carry
@@ -516,7 +524,7 @@ def radiance(scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
     if settings.max_bounces == 0:  # a continuing ray ends in the void
         left = refl.weight + refr.weight
         accum = V3(*(a + left * v for a, v in zip(accum, scene.void)))
-    elif not settings.compact:  # the teaching version: every slot of every path, every bounce
+    elif not settings.compact or settings.gradients != "off":  # the teaching version: every slot, every bounce
         all_rows = jnp.arange(n_paths)
         paths = select(_pair(refl, refr), 0, all_rows, stream)  # (n_paths * K,) slots
         a, sg, dp = bounces_dense(scene, paths, ctx, all_rows, K, select)
