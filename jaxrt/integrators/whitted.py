@@ -232,7 +232,7 @@ def bounces_dense(scene, paths: Paths, ctx: Context, rows: Array, k: int, select
     if settings.early_exit and not differentiable:
         carry = jax.lax.while_loop(cond, body, carry)
     elif differentiable:
-        step = jax.checkpoint(body)
+        step = jax.checkpoint(body) if CHECKPOINT_DEPTHS else body
         carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: step(c), carry)
     else:  # a fixed number of iterations: differentiable in reverse mode
         carry = jax.lax.fori_loop(1, settings.max_bounces + 1, lambda i, c: body(c), carry)
@@ -240,6 +240,10 @@ def bounces_dense(scene, paths: Paths, ctx: Context, rows: Array, k: int, select
     leftover = jnp.where(paths.alive, paths.weight, 0.0).reshape(R, k).sum(1)  # past max_bounces: void
     return accum + V3(*(leftover * v for v in scene.void)), segments, depth_reached
 
+
+#: Checkpoint each depth of the dense loop in reverse mode (``Settings(gradients="interior")``);
+#: ``benchmarks/gradients.py`` turns it off to measure the memory it saves.
+CHECKPOINT_DEPTHS = True
 
 #: Rays traced together in the bounce loop (a static batch; the last of a
 #: depth is padded). Large enough that XLA's per-op costs are amortised.

@@ -1,0 +1,200 @@
+"""Gradients (issue 17): forward+backward against forward, per integrator; memory against depth.
+
+    flock /tmp/jaxrt-bench.lock python benchmarks/gradients.py              # 256 x 256
+    python benchmarks/gradients.py --size 64 --depths 1 2 4 8 --mitsuba-spp 64
+
+Three tables, in one run:
+
+1. Per integrator (``direct`` on ``fig15``, ``whitted`` on ``fig17`` with
+   ``max_bounces`` = ``--bounces``), at ``--size``: the forward frame as
+   rendered (``gradients="off"``), the forward frame with
+   ``gradients="interior"`` and ``jax.value_and_grad`` of the frame's sum with
+   respect to every material parameter, the light and the camera. Compile
+   time apart; median of ``--repeats`` x ``--rounds`` runs in turns; XLA's
+   own buffer plan (``compiled.memory_analysis()``: arguments, outputs and
+   temporaries, the peak of what the program allocates).
+2. ``whitted``'s forward+backward temporaries against ``max_bounces``, with
+   the per-depth ``jax.checkpoint`` of the dense loop and without it
+   (``jaxrt.integrators.whitted.CHECKPOINT_DEPTHS``): what reverse mode keeps
+   per depth.
+3. If Mitsuba 3 imports: the gradient of the frame's sum with respect to the
+   back wall's albedo on the same Cornell box (``model="physical"``, no
+   ambient, point light, direct light only), jaxrt's box-filtered
+   :func:`jaxrt.diff.render_image` (edge term off: albedo moves no edge)
+   against Mitsuba's ``prb`` and ``prb_reparam`` or, from Mitsuba 3.6 on, ``prb_projective`` (``max_depth=2``), with
+   times, Mitsuba's noise from ``--mitsuba-seeds`` seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+os.environ.setdefault("JAXRT_CACHE_DIR", "off")
+
+import jaxrt  # noqa: E402
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from _harness import compile_time, header, median_ms, time_in_turns  # noqa: E402
+
+from jaxrt import diff  # noqa: E402
+from jaxrt.integrators import whitted  # noqa: E402
+
+
+def params_of(scene, camera):
+    return dict(albedo=scene.materials.albedo, ior=scene.materials.ior, light_position=scene.light.position,
+                light_power=scene.light.power, camera_position=camera.position, focal=camera.focal)
+
+
+def apply(scene, camera, p):
+    scene = scene.replace(materials=scene.materials.replace(albedo=p["albedo"], ior=p["ior"]),
+                          light=jaxrt.PointLight(p["light_position"], p["light_power"]))
+    return scene, jaxrt.Camera(p["camera_position"], camera.rotation, p["focal"], camera.width, camera.height)
+
+
+def grad_program(scene, camera, settings):
+    def loss(p):
+        s, c = apply(scene, camera, p)
+        return jnp.sum(jaxrt.render_image(s, c, settings))
+
+    return jax.jit(jax.value_and_grad(loss))
+
+
+def mib(compiled) -> str:
+    m = compiled.memory_analysis()
+    total = m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes
+    return f"{total / 2**20:8.1f} MiB (temporaries {m.temp_size_in_bytes / 2**20:.1f})"
+
+
+def per_integrator(size: int, bounces: int, repeats: int, rounds: int) -> None:
+    print(f"## forward against forward+backward, {size}x{size}\n")
+    print("| integrator | program | compile s | median ms | ratio to forward | XLA buffers |")
+    print("|---|---|---:|---:|---:|---|")
+    for name, preset in (("direct", "fig15"), ("whitted", "fig17")):
+        p = jaxrt.get_preset(preset, size, size)
+        settings = p.settings.replace(integrator=name, max_bounces=bounces)
+        scene, camera = p.scene, p.camera
+        params = params_of(scene, camera)
+        frame = jax.jit(lambda s, c, st=settings: jaxrt.render_image(s, c, st))
+        interior = jax.jit(lambda s, c, st=settings.replace(gradients="interior"): jaxrt.render_image(s, c, st))
+        grad = grad_program(scene, camera, settings.replace(gradients="interior"))
+        rows = {}
+        for label, fn, args in (("forward", frame, (scene, camera)), ("forward, interior", interior, (scene, camera)),
+                                ("forward+backward", grad, (params,))):
+            seconds, compiled = compile_time(fn, *args)
+            rows[label] = (seconds, compiled, args)
+        calls = {k: (lambda c=v[1], a=v[2]: jax.block_until_ready(c(*a))) for k, v in rows.items()}
+        times = time_in_turns(calls, repeats=repeats, rounds=rounds)
+        base = median_ms(times["forward"])
+        for label, (seconds, compiled, _) in rows.items():
+            ms = median_ms(times[label])
+            print(f"| {name} ({preset}) | {label} | {seconds:.1f} | {ms:.1f} | {ms / base:.2f} | {mib(compiled)} |")
+    print()
+
+
+def memory_against_depth(size: int, depths) -> None:
+    print(f"## whitted (fig17) forward+backward buffers against max_bounces, {size}x{size}\n")
+    print("| max_bounces | checkpoint per depth | no checkpoint |")
+    print("|---:|---|---|")
+    p = jaxrt.get_preset("fig17", size, size)
+    params = params_of(p.scene, p.camera)
+    for depth in depths:
+        cells = []
+        for flag in (True, False):
+            whitted.CHECKPOINT_DEPTHS = flag
+            settings = p.settings.replace(max_bounces=depth, gradients="interior")
+            _, compiled = compile_time(grad_program(p.scene, p.camera, settings), params)
+            cells.append(mib(compiled))
+        whitted.CHECKPOINT_DEPTHS = True
+        print(f"| {depth} | {cells[0]} | {cells[1]} |")
+    print()
+
+
+def against_mitsuba(size: int, spp: int, seeds: int) -> None:
+    try:
+        import drjit as dr
+        import mitsuba as mi
+    except Exception as e:  # noqa: BLE001  (a missing or broken install: say so and go on)
+        print(f"## Mitsuba 3: not importable ({type(e).__name__}: {e}); table 3 skipped\n")
+        return
+    from peers import mitsuba_scene
+
+    mi.set_variant("llvm_ad_rgb")
+    print(f"## d(sum of the frame)/d(back wall albedo), {size}x{size}, mitsuba {mi.__version__} llvm_ad_rgb\n")
+    preset = jaxrt.get_preset("cornell", size, size)
+    scene = preset.scene.replace(ambient=jnp.zeros(3))
+    settings = preset.settings.replace(model="physical", integrator="direct", kernel="fast")
+    row = next(i for i, (name, _) in enumerate(jaxrt.scenes.cornell.SURFACES) if name == "back wall")
+    edges = diff.edge_table(scene)
+
+    def loss(albedo, seed):
+        s = scene.replace(materials=scene.materials.replace(albedo=albedo))
+        return jnp.sum(diff.render_image(s, preset.camera, settings, seed, edges=edges, pixel_samples=spp,
+                                         edge_samples=0))
+
+    grad = jax.jit(jax.grad(loss))
+    seconds, compiled = compile_time(grad, scene.materials.albedo, jnp.uint32(0))
+    g = np.stack([np.asarray(compiled(scene.materials.albedo, jnp.uint32(s)))[row] for s in range(seeds)])
+    t = time_in_turns({"jaxrt": lambda: jax.block_until_ready(compiled(scene.materials.albedo, jnp.uint32(0)))},
+                      repeats=3, rounds=1)
+    print("| renderer | spp | d/d albedo (r, g, b) | std over seeds | median ms |")
+    print("|---|---:|---|---|---:|")
+    print(f"| jaxrt diff.render_image (compile {seconds:.1f} s) | {spp} | {np.round(g.mean(0), 4).tolist()} | "
+          f"{np.round(g.std(0), 4).tolist()} | {median_ms(t['jaxrt']):.1f} |")
+    with tempfile.TemporaryDirectory() as folder:
+        for integrator in ("prb", "prb_reparam", "prb_projective"):
+            ms = mitsuba_scene(mi, scene, preset.camera, folder, spp)
+            try:
+                m = mi.load_dict({"type": integrator, "max_depth": 2})
+            except RuntimeError:  # prb_reparam left Mitsuba in 3.6, for prb_projective
+                print(f"| mitsuba {integrator} | not in this Mitsuba | | | |")
+                continue
+            params = mi.traverse(ms)
+            key = next(k for k in params.keys() if k.startswith(f"mesh{row}.") and k.endswith("reflectance.value"))
+            values, times = [], []
+            for s in range(seeds):
+                dr.enable_grad(params[key])
+                params.update()
+                start = time.perf_counter()
+                img = mi.render(ms, params, spp=spp, seed=s, integrator=m)
+                dr.backward(dr.sum(img))
+                gr = dr.grad(params[key])
+                values.append(np.asarray(gr).reshape(-1)[:3])
+                times.append(time.perf_counter() - start)
+                dr.set_grad(params[key], 0)
+            v = np.stack(values)
+            print(f"| mitsuba {integrator} | {spp} | {np.round(v.mean(0), 4).tolist()} | {np.round(v.std(0), 4).tolist()} | "
+                  f"{median_ms(times[1:] or times):.1f} |")
+    print()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--size", type=int, default=256)
+    parser.add_argument("--bounces", type=int, default=6)
+    parser.add_argument("--depths", type=int, nargs="*", default=[1, 2, 4, 8])
+    parser.add_argument("--depth-size", type=int, default=64)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--mitsuba-spp", type=int, default=16)
+    parser.add_argument("--mitsuba-seeds", type=int, default=4)
+    parser.add_argument("--skip", nargs="*", default=[], choices=["integrators", "depth", "mitsuba"])
+    args = parser.parse_args()
+    header("gradients: forward+backward against forward, memory against depth, Mitsuba's prb")
+    if "integrators" not in args.skip:
+        per_integrator(args.size, args.bounces, args.repeats, args.rounds)
+    if "depth" not in args.skip:
+        memory_against_depth(args.depth_size, args.depths)
+    if "mitsuba" not in args.skip:
+        against_mitsuba(args.size, args.mitsuba_spp, args.mitsuba_seeds)
+
+
+if __name__ == "__main__":
+    main()
