@@ -110,6 +110,7 @@ nav:
       - cornell-box.md
       - report-notes.md
       - antialiasing.md
+      - gradients.md
       - reliability.md
       - notebooks.md
   - Measurements:

@@ -5,9 +5,10 @@ their own module only (a fixture) and build their scenes in float64, so the
 finite differences can use small steps. The closest-hit *search* stays in
 float32 (:class:`jaxrt.diff.Differentiable` detaches it); what is
 differentiated, the winner's distance and everything shaded from it, is
-float64. Each test compiles one gradient program and one forward program
-(the finite differences reuse it), on 16x16 images and the ``plain``
-intersector (the cheapest to compile).
+float64. Each test compiles one value-and-gradient program (the finite
+differences reuse its value), on 16x16 images and the ``plain`` intersector
+(the cheapest to compile); the visibility test adds the forward program of
+its converged reference.
 """
 
 import jax
@@ -71,8 +72,9 @@ STEP = 1e-6
 
 
 def check_against_differences(loss, params, entries):
-    grad = jax.jit(jax.grad(loss))(params)
-    value = jax.jit(loss)
+    both = jax.jit(jax.value_and_grad(loss))  # one program: the differences use its value
+    grad = both(params)[1]
+    value = lambda p: both(p)[0]  # noqa: E731
     checked = 0
     for name, index in entries:
         base = np.asarray(params[name], np.float64)
@@ -110,9 +112,12 @@ def test_forward_image_is_unchanged_by_the_gradient_setting():
     # in float32 the image differs only by rounding of t (the packed search
     # truncates t by < 2**-15 relative, see accel.brute): 1e-4 of a pixel value.
     with jax.enable_x64(False):
-        p = jaxrt.get_preset("fig15", W, H)
-        plain = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
-        interior = np.asarray(jaxrt.render(p.scene, p.camera, p.settings.replace(gradients="interior")))
+        scene = jax.tree.map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a,
+                             small_scene()[0])
+        camera = jaxrt.make_camera(W, H, position=(0.0, 0.0, -3.0))
+        settings = jaxrt.Settings(integrator="direct", kernel="plain")
+        plain = np.asarray(jaxrt.render(scene, camera, settings))
+        interior = np.asarray(jaxrt.render(scene, camera, settings.replace(gradients="interior")))
     np.testing.assert_allclose(interior, plain, rtol=1e-4, atol=1e-4)
     assert plain.max() > 0.1
 
