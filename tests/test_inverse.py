@@ -99,7 +99,7 @@ def test_recovers_the_lights_position(target):
 
 
 def test_recovers_the_spheres_position_through_its_silhouette(target):
-    # From 0.25 right and 0.15 down of the true centre (a third of the
+    # From 0.25 right and 0.15 down of the true centre (0.6 of the
     # sphere's radius): the pixel-area image with the silhouette term leads
     # back to within 0.04 world units (0.2 pixels) in 60 Adam steps of rate
     # 0.02; the gradient's noise (1024 edge samples, a new seed each step)
