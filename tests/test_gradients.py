@@ -37,8 +37,9 @@ def quad(a, b, c, d):
     return [[a, b, c], [a, c, d]]
 
 
-def small_scene():
-    """A floor, a back wall, a diffuse and a glass sphere, a point light: every smooth parameter kind."""
+def small_scene(x64: bool = True):
+    """A floor, a back wall, a diffuse and a glass sphere, a point light: every smooth parameter kind
+    (float64 unless ``x64=False``)."""
     tris = np.array(quad((-1, 1, 1), (1, 1, 1), (1, -1, 1), (-1, -1, 1)) + quad((-1, 1, -1), (1, 1, -1), (1, 1, 1), (-1, 1, 1)),
                     float)
     mats = [jaxrt.make_material("diffuse", (0.7, 0.6, 0.5)), jaxrt.make_material("diffuse", (0.3, 0.6, 0.4)),
@@ -47,7 +48,8 @@ def small_scene():
                              spheres_center=[(-0.4, 0.6, 0.3), (0.35, 0.5, -0.1)], spheres_radius=[0.4, 0.45],
                              spheres_material=[2, 3], materials=mats, light_position=(0.2, -0.6, -0.5),
                              ambient=(0.2, 0.2, 0.2))
-    return f64(scene), f64(jaxrt.make_camera(W, H, position=(0.0, 0.0, -3.0)))
+    camera = jaxrt.make_camera(W, H, position=(0.0, 0.0, -3.0))
+    return (f64(scene), f64(camera)) if x64 else (scene, camera)
 
 
 def parameters(scene, camera):
@@ -112,9 +114,7 @@ def test_forward_image_is_unchanged_by_the_gradient_setting():
     # in float32 the image differs only by rounding of t (the packed search
     # truncates t by < 2**-15 relative, see accel.brute): 1e-4 of a pixel value.
     with jax.enable_x64(False):
-        scene = jax.tree.map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a,
-                             small_scene()[0])
-        camera = jaxrt.make_camera(W, H, position=(0.0, 0.0, -3.0))
+        scene, camera = small_scene(x64=False)
         settings = jaxrt.Settings(integrator="direct", kernel="plain")
         plain = np.asarray(jaxrt.render(scene, camera, settings))
         interior = np.asarray(jaxrt.render(scene, camera, settings.replace(gradients="interior")))
