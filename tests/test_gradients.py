@@ -170,3 +170,22 @@ def test_sphere_centre_gradient_through_its_silhouette_matches_a_converged_diffe
     # 8 seeds); the reference (1024 jittered rays per pixel, +-0.01 world units,
     # about 0.05 pixels of motion) moves by about 0.1 between seeds and steps. 1.5 is 3.5 sigma.
     np.testing.assert_allclose(total, fd, atol=1.5)
+
+
+def test_edge_table_keeps_each_outline_once_and_drops_flat_diagonals():
+    scene, _ = occluded_sphere()
+    edges = diff.edge_table(scene)
+    # Two quads of two triangles each: 4 outline edges per quad, the shared
+    # diagonal of each (coplanar, one material) left out.
+    assert edges.a.shape == (8,)
+    pts = np.asarray(scene.triangles.points)
+    lengths = sorted(np.round(np.linalg.norm(pts[np.asarray(edges.a)] - pts[np.asarray(edges.b)], axis=1), 6))
+    assert lengths == [3.0, 3.0, 6.0, 6.0, 6.0, 6.0, 6.0, 6.0]  # the panel is 3 x 6, the wall 6 x 6
+
+
+def test_edge_table_and_settings_refuse_bad_input_with_the_field():
+    scene, _ = occluded_sphere()
+    with pytest.raises(jaxrt.SceneError, match="edges: the scene is traced"):
+        jax.jit(lambda s: diff.edge_table(s).a)(scene)
+    with pytest.raises(jaxrt.SettingsError, match="gradients"):
+        jaxrt.Settings(gradients="edges")
