@@ -1,0 +1,936 @@
+"""Mitsuba 3 scene files (XML, and ``load_dict``-style dicts) into jaxrt.
+
+The file is read in three steps, each with its own errors that name the file
+and line (or the dict key) and the fix:
+
+1. **Parse** (:func:`_parse_file`): XML through expat, which gives every
+   element its line; ``<include>`` is expanded relative to the including
+   file (a cycle is refused); ``<default>`` and the caller's parameters fill
+   ``$name`` in attributes. A dict is turned into the same :class:`Plugin`
+   tree (:func:`_from_dict`).
+2. **Interpret** (:class:`_Builder`): every plugin of the subset listed in
+   ``docs/scene-files.md`` is mapped onto jaxrt's tables: shapes onto
+   :class:`jaxrt.meshes.Mesh` triangles and spheres, BSDFs onto registered
+   material kinds, emitters onto the point light, the area light and the void
+   colour, the sensor onto a :class:`jaxrt.Camera`. A property jaxrt does not
+   read is refused, never dropped, as Mitsuba itself refuses it.
+3. **Build** through :func:`jaxrt.make_scene`, which validates the numbers.
+
+Coordinates are taken as they are (jaxrt has no up axis of its own: the
+camera's ``up`` says where up is); Mitsuba's point-light intensity ``I`` is
+jaxrt's power ``P = 4 pi I``; colours are linear RGB.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import warnings
+import xml.parsers.expat
+from dataclasses import dataclass, field
+import numpy as np
+
+from ..scene import SceneError
+
+#: Prefix of the ``<default>`` parameters that carry what Mitsuba has no word
+#: for (the report's ambient term, shading model, settings, exact material rows).
+EXTRA = "jaxrt_"
+#: The grid that samples an area light read from a file without ``jaxrt_area_light``.
+DEFAULT_GRID = (4, 4, True)
+#: Mitsuba's ``hdrfilm`` default size.
+FILM_DEFAULT = (768, 576)
+#: Named indices of refraction Mitsuba knows (its ``ior.h``), for ``int_ior``/``ext_ior``.
+NAMED_IOR = {
+    "vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
+    "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461, "glycerol": 1.4729,
+    "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
+    "pyrex": 1.470, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
+    "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
+}
+
+#: The plugins jaxrt reads, by category (the XML tag), and what each becomes.
+SUPPORTED = {
+    "shape": ("obj", "ply", "rectangle", "cube", "sphere", "disk"),
+    "bsdf": ("diffuse", "conductor", "dielectric", "twosided", "blendbsdf"),
+    "emitter": ("point", "area", "constant"),
+    "sensor": ("perspective",),
+    "film": ("hdrfilm",),
+    "sampler": ("independent", "stratified", "multijitter", "ldsampler", "orthogonal"),
+    "rfilter": ("box", "tent", "gaussian"),
+    "integrator": ("direct", "path"),
+}
+PROPERTY_TAGS = ("float", "integer", "boolean", "string", "rgb", "spectrum", "point", "vector", "transform")
+#: Triangles of a ``disk`` (jaxrt has no disk primitive: it is tessellated).
+DISK_SEGMENTS = 64
+
+
+class SceneFileError(SceneError):
+    """A scene file jaxrt cannot read; the message names the file and line (or dict key) and the fix."""
+
+
+@dataclass
+class Node:
+    """One XML element: ``tag``, ``attrs``, ``children`` and where it is (``file:line``)."""
+
+    tag: str
+    attrs: dict
+    children: list
+    where: str
+
+
+@dataclass
+class Plugin:
+    """One Mitsuba object: category (tag), type, id, its properties ``name -> (value, where)``
+    and nested objects (``name`` set when given), with where it was declared."""
+
+    category: str
+    type: str
+    id: str | None
+    name: str | None
+    props: dict = field(default_factory=dict)
+    objects: list = field(default_factory=list)
+    where: str = ""
+    used: set = field(default_factory=set)
+
+    def label(self) -> str:
+        """``<shape type="ply">`` at file:line, for messages."""
+        return f'{self.where}: <{self.category} type="{self.type}">'
+
+
+# --------------------------------------------------------------------------
+# 1. Parsing
+# --------------------------------------------------------------------------
+
+
+def _read_xml(path: str) -> Node:
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise SceneFileError(f"{path}: no such scene file; check the path") from None
+    except OSError as e:
+        raise SceneFileError(f"{path}: cannot read the scene file ({e.strerror}); check its permissions") from None
+    parser = xml.parsers.expat.ParserCreate()
+    root = Node("#document", {}, [], f"{path}:1")
+    stack = [root]
+
+    def start(tag, attrs):
+        node = Node(tag, dict(attrs), [], f"{path}:{parser.CurrentLineNumber}")
+        stack[-1].children.append(node)
+        stack.append(node)
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = lambda tag: stack.pop()
+    try:
+        parser.Parse(data, True)
+    except xml.parsers.expat.ExpatError as e:
+        raise SceneFileError(f"{path}:{e.lineno}: not well-formed XML ({xml.parsers.expat.ErrorString(e.code)}); "
+                             "fix the markup") from None
+    if len(root.children) != 1 or root.children[0].tag != "scene":
+        raise SceneFileError(f"{path}:1: the root element must be <scene version=\"3.0.0\">; "
+                             "wrap the file in <scene>...</scene>")
+    return root.children[0]
+
+
+def _expand_includes(node: Node, path: str, chain: tuple) -> Node:
+    out = []
+    for child in node.children:
+        if child.tag == "include":
+            name = child.attrs.get("filename")
+            if not name:
+                raise SceneFileError(f"{child.where}: <include> needs filename=\"...\"; name the file to include")
+            target = os.path.normpath(os.path.join(os.path.dirname(path), name))
+            real = os.path.realpath(target)
+            if real in chain:
+                raise SceneFileError(f"{child.where}: <include filename=\"{name}\"> includes itself "
+                                     f"(through {' -> '.join(os.path.basename(c) for c in chain)}); remove the cycle")
+            included = _expand_includes(_read_xml(target), target, chain + (real,))
+            out.extend(included.children)
+        else:
+            out.append(_expand_includes(child, path, chain))
+    return Node(node.tag, node.attrs, out, node.where)
+
+
+_PARAM = re.compile(r"\$(\w+)")
+
+
+def _substitute(node: Node, params: dict) -> Node:
+    def sub(text, where):
+        def one(m):
+            if m.group(1) not in params:
+                raise SceneFileError(f"{where}: ${m.group(1)} is not defined; add <default name=\"{m.group(1)}\" "
+                                     f"value=\"...\"/> or pass {m.group(1)}=... to load_scene")
+            return str(params[m.group(1)])
+
+        return _PARAM.sub(one, text)
+
+    attrs = {k: sub(v, node.where) for k, v in node.attrs.items()}
+    return Node(node.tag, attrs, [_substitute(c, params) for c in node.children], node.where)
+
+
+def _parse_file(path: str, params: dict) -> tuple[list[Plugin], dict]:
+    """``(top-level plugins, parameters)`` of the XML file ``path``."""
+    path = os.fspath(path)
+    root = _expand_includes(_read_xml(path), path, (os.path.realpath(path),))
+    values = {}
+    for child in root.children:
+        if child.tag == "default":
+            name, value = child.attrs.get("name"), child.attrs.get("value")
+            if name is None or value is None:
+                raise SceneFileError(f"{child.where}: <default> needs name=\"...\" and value=\"...\"")
+            values.setdefault(name, value)
+    values.update({k: str(v) for k, v in params.items()})
+    root = _substitute(root, values)
+    plugins = [_plugin(c, os.path.dirname(path)) for c in root.children if c.tag != "default"]
+    return plugins, values
+
+
+def _numbers(text: str, where: str, what: str, count=None) -> np.ndarray:
+    try:
+        arr = np.asarray([float(x) for x in text.replace(",", " ").split()], np.float64)
+    except ValueError:
+        raise SceneFileError(f"{where}: {what} {text!r} is not numbers; write e.g. value=\"0.5, 0.5, 0.5\"") from None
+    if count is not None and len(arr) not in count:
+        raise SceneFileError(f"{where}: {what} {text!r} has {len(arr)} numbers; give {' or '.join(map(str, count))}")
+    return arr
+
+
+def _point(node: Node, what: str) -> np.ndarray:
+    if "value" in node.attrs:
+        v = _numbers(node.attrs["value"], node.where, what, (1, 3))
+        return np.repeat(v, 3) if len(v) == 1 else v
+    try:
+        return np.asarray([float(node.attrs.get(k, 0.0)) for k in "xyz"])
+    except ValueError:
+        raise SceneFileError(f"{node.where}: <{node.tag}> x, y, z must be numbers") from None
+
+
+def _rotation(axis, degrees) -> np.ndarray:
+    axis = np.asarray(axis, np.float64)
+    axis = axis / np.linalg.norm(axis)
+    a = math.radians(degrees)
+    c, s = math.cos(a), math.sin(a)
+    x, y, z = axis
+    r = np.array([[c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
+                  [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
+                  [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)]])
+    m = np.eye(4)
+    m[:3, :3] = r
+    return m
+
+
+def look_at_matrix(origin, target, up) -> np.ndarray:
+    """Mitsuba's ``lookat``: columns ``left, up', forward, origin`` (camera +x is left, +y up)."""
+    origin, target, up = (np.asarray(v, np.float64) for v in (origin, target, up))
+    d = target - origin
+    d = d / np.linalg.norm(d)
+    left = np.cross(up, d)
+    if np.linalg.norm(left) < 1e-12:
+        raise ValueError("up is parallel to the viewing direction")
+    left = left / np.linalg.norm(left)
+    new_up = np.cross(d, left)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = left, new_up, d, origin
+    return m
+
+
+def _transform(node: Node) -> np.ndarray:
+    m = np.eye(4)
+    for op in node.children:
+        t = np.eye(4)
+        if op.tag == "translate":
+            t[:3, 3] = _point(op, "translate")
+        elif op.tag == "scale":
+            if "value" in op.attrs:
+                t[:3, :3] = np.diag(_point(op, "scale"))
+            else:  # Mitsuba: an axis not given scales by 1
+                try:
+                    t[:3, :3] = np.diag([float(op.attrs.get(k, 1.0)) for k in "xyz"])
+                except ValueError:
+                    raise SceneFileError(f"{op.where}: <scale> x, y, z must be numbers") from None
+        elif op.tag == "rotate":
+            if "angle" not in op.attrs:
+                raise SceneFileError(f"{op.where}: <rotate> needs angle=\"degrees\" and an axis x/y/z or value")
+            axis = _point(op, "rotate axis")
+            if not np.any(axis):
+                raise SceneFileError(f"{op.where}: <rotate> has no axis; give x=\"1\", y=\"1\", z=\"1\" or value")
+            t = _rotation(axis, float(op.attrs["angle"]))
+        elif op.tag == "matrix":
+            v = _numbers(op.attrs.get("value", ""), op.where, "matrix", (9, 16))
+            if len(v) == 9:
+                t[:3, :3] = v.reshape(3, 3)
+            else:
+                t = v.reshape(4, 4)
+        elif op.tag == "lookat":
+            try:
+                origin, target = (_numbers(op.attrs[k], op.where, k, (3,)) for k in ("origin", "target"))
+            except KeyError as e:
+                raise SceneFileError(f"{op.where}: <lookat> needs {e.args[0]}=\"x, y, z\"") from None
+            up = _numbers(op.attrs.get("up", "0, 1, 0"), op.where, "up", (3,))
+            try:
+                t = look_at_matrix(origin, target, up)
+            except ValueError as e:
+                raise SceneFileError(f"{op.where}: <lookat>: {e}; give another up") from None
+        else:
+            raise SceneFileError(f"{op.where}: <{op.tag}> is not a transform; use translate, scale, rotate, "
+                                 "matrix or lookat")
+        m = t @ m  # Mitsuba applies the operations in the order written
+    return m
+
+
+def _plugin(node: Node, folder: str) -> Plugin:
+    if node.tag not in SUPPORTED and node.tag not in ("texture",):
+        known = ", ".join(list(SUPPORTED) + ["include", "default", "ref"])
+        if node.tag in PROPERTY_TAGS:
+            raise SceneFileError(f"{node.where}: <{node.tag}> directly in <scene>; put it inside a plugin")
+        raise SceneFileError(f"{node.where}: unknown element <{node.tag}>; jaxrt reads {known}")
+    kind = node.attrs.get("type")
+    if kind is None:
+        raise SceneFileError(f"{node.where}: <{node.tag}> needs type=\"...\"; one of "
+                             f"{', '.join(SUPPORTED.get(node.tag, ()))}")
+    p = Plugin(node.tag, kind, node.attrs.get("id"), node.attrs.get("name"), where=node.where)
+    p.props["__folder__"] = (folder, node.where)
+    for c in node.children:
+        name = c.attrs.get("name")
+        if c.tag in PROPERTY_TAGS:
+            if name is None:
+                raise SceneFileError(f"{c.where}: <{c.tag}> needs name=\"...\"")
+            p.props[name] = (_value(c), c.where)
+        elif c.tag == "ref":
+            if "id" not in c.attrs:
+                raise SceneFileError(f"{c.where}: <ref> needs id=\"...\" naming an object declared with that id")
+            p.objects.append(("ref", c.attrs["id"], name, c.where))
+        else:
+            child = _plugin(c, folder)
+            p.objects.append(child)
+    return p
+
+
+def _value(node: Node):
+    v = node.attrs.get("value")
+    if node.tag == "transform":
+        return _transform(node)
+    if node.tag in ("point", "vector"):
+        return _point(node, node.tag)
+    if v is None:
+        raise SceneFileError(f"{node.where}: <{node.tag} name=\"{node.attrs.get('name')}\"> needs value=\"...\"")
+    if node.tag == "float":
+        return float(_numbers(v, node.where, "float", (1,))[0])
+    if node.tag == "integer":
+        try:
+            return int(v)
+        except ValueError:
+            raise SceneFileError(f"{node.where}: integer {v!r} is not a whole number") from None
+    if node.tag == "boolean":
+        if v.lower() not in ("true", "false"):
+            raise SceneFileError(f"{node.where}: boolean {v!r}; write true or false")
+        return v.lower() == "true"
+    if node.tag == "string":
+        return v
+    if node.tag == "rgb":
+        arr = _numbers(v, node.where, "rgb", (1, 3))
+        return np.repeat(arr, 3) if len(arr) == 1 else arr
+    if node.tag == "spectrum":
+        if ":" in v:
+            raise SceneFileError(f"{node.where}: a sampled spectrum ({v[:30]!r}); jaxrt renders in RGB: "
+                                 "give <rgb name=\"...\" value=\"r, g, b\"/> instead")
+        return np.repeat(_numbers(v, node.where, "spectrum", (1,)), 3)
+    raise AssertionError(node.tag)
+
+
+# Dicts (Mitsuba's load_dict) -------------------------------------------------
+
+_CATEGORY_OF = {t: cat for cat, types in SUPPORTED.items() for t in types}
+
+
+def _dict_value(v, where):
+    if hasattr(v, "matrix"):  # a mi.ScalarTransform4f
+        return np.asarray(v.matrix, np.float64).reshape(4, 4)
+    if isinstance(v, dict) and v.get("type") in ("rgb", "spectrum"):
+        value = v.get("value")
+        if isinstance(value, (list, tuple)) and len(value) and isinstance(value[0], (list, tuple)):
+            raise SceneFileError(f"{where}: a sampled spectrum; jaxrt renders in RGB: give {{'type': 'rgb', ...}}")
+        arr = np.atleast_1d(np.asarray(value, np.float64))
+        return np.repeat(arr, 3) if arr.shape == (1,) else arr
+    if isinstance(v, (list, tuple, np.ndarray)):
+        arr = np.asarray(v, np.float64)
+        return arr
+    return v
+
+
+def _from_dict(d: dict, where: str, folder: str, name=None, category=None) -> Plugin:
+    if not isinstance(d, dict) or "type" not in d:
+        raise SceneFileError(f"{where}: expected a dict with a 'type'; got {type(d).__name__}")
+    kind = d["type"]
+    category = category or _CATEGORY_OF.get(kind)
+    if category is None:
+        supported = "; ".join(f"{c}: {', '.join(t)}" for c, t in SUPPORTED.items())
+        raise SceneFileError(f"{where}: unknown plugin type {kind!r}; jaxrt reads {supported}")
+    p = Plugin(category, kind, d.get("id"), name, where=where)
+    p.props["__folder__"] = (folder, where)
+    for key, v in d.items():
+        if key in ("type", "id"):
+            continue
+        at = f"{where}[{key!r}]"
+        if isinstance(v, dict) and v.get("type") == "ref":
+            p.objects.append(("ref", v.get("id"), key, at))
+        elif isinstance(v, dict) and v.get("type") not in ("rgb", "spectrum"):
+            p.objects.append(_from_dict(v, at, folder, name=key))
+        else:
+            p.props[key] = (_dict_value(v, at), at)
+    return p
+
+
+# --------------------------------------------------------------------------
+# 2. Interpretation
+# --------------------------------------------------------------------------
+
+
+class _Props:
+    """Typed access to a plugin's properties; :meth:`done` refuses any left unread."""
+
+    def __init__(self, plugin: Plugin):
+        self.p = plugin
+
+    def get(self, name, kind, default=None, required=False):
+        if name not in self.p.props:
+            if required:
+                raise SceneFileError(f"{self.p.label()} needs the property {name!r}")
+            return default
+        self.p.used.add(name)
+        value, where = self.p.props[name]
+        ok = {
+            "float": lambda v: isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool),
+            "int": lambda v: isinstance(v, (int, np.integer)) and not isinstance(v, bool),
+            "bool": lambda v: isinstance(v, (bool, np.bool_)),
+            "str": lambda v: isinstance(v, str),
+            "rgb": lambda v: (isinstance(v, np.ndarray) and v.shape == (3,)) or (
+                isinstance(v, (int, float)) and not isinstance(v, bool)),
+            "point": lambda v: isinstance(v, np.ndarray) and v.shape == (3,),
+            "transform": lambda v: isinstance(v, np.ndarray) and v.shape == (4, 4),
+        }[kind]
+        if not ok(value):
+            raise SceneFileError(f"{where}: {name!r} of {self.p.label().split(': ', 1)[1]} is {value!r}; "
+                                 f"expected a {kind}")
+        if kind == "rgb" and not isinstance(value, np.ndarray):
+            value = np.full(3, float(value))
+        return value
+
+    def done(self, ignored=()):
+        for name in self.p.props:
+            if name == "__folder__" or name in self.p.used or name in ignored:
+                continue
+            where = self.p.props[name][1]
+            reads = sorted(n for n in READS.get((self.p.category, self.p.type), ()) if n not in ignored)
+            raise SceneFileError(f"{where}: jaxrt does not read property {name!r} of "
+                                 f"{self.p.label().split(': ', 1)[1]}; remove it"
+                                 + (f" (jaxrt reads {', '.join(reads)})" if reads else ""))
+
+
+#: The properties jaxrt reads, per plugin (for the message when one is not).
+READS = {
+    ("shape", "obj"): ("filename", "to_world", "face_normals", "flip_normals"),
+    ("shape", "ply"): ("filename", "to_world", "face_normals", "flip_normals"),
+    ("shape", "rectangle"): ("to_world", "flip_normals"),
+    ("shape", "cube"): ("to_world", "flip_normals"),
+    ("shape", "disk"): ("to_world", "flip_normals"),
+    ("shape", "sphere"): ("center", "radius", "to_world", "flip_normals"),
+    ("bsdf", "diffuse"): ("reflectance",),
+    ("bsdf", "conductor"): ("material", "specular_reflectance"),
+    ("bsdf", "dielectric"): ("int_ior", "ext_ior"),
+    ("bsdf", "blendbsdf"): ("weight",),
+    ("emitter", "point"): ("position", "intensity", "to_world"),
+    ("emitter", "area"): ("radiance",),
+    ("emitter", "constant"): ("radiance",),
+    ("sensor", "perspective"): ("fov", "fov_axis", "to_world"),
+    ("film", "hdrfilm"): ("width", "height"),
+    ("integrator", "direct"): (),
+    ("integrator", "path"): ("max_depth",),
+}
+#: Accepted and without effect in jaxrt (documented in docs/scene-files.md).
+IGNORED = {
+    "sensor": ("near_clip", "far_clip"),
+    "film": ("pixel_format", "component_format", "file_format", "sample_border", "banner"),
+    "sampler": ("seed",),
+    "rfilter": ("stddev", "radius"),
+    "integrator": ("emitter_samples", "bsdf_samples", "shading_samples", "rr_depth", "hide_emitters"),
+    "emitter": ("scale",),
+}
+
+
+def _ior(props: _Props, name, default):
+    v = props.get(name, "float", None) if not isinstance(props.p.props.get(name, (None,))[0], str) else None
+    if v is not None:
+        return float(v)
+    if name in props.p.props:
+        text = props.get(name, "str").lower()
+        if text not in NAMED_IOR:
+            raise SceneFileError(f"{props.p.props[name][1]}: unknown {name} {text!r}; give a number or one of "
+                                 f"{', '.join(sorted(NAMED_IOR))}")
+        return NAMED_IOR[text]
+    return default
+
+
+class _Builder:
+    """Collects what the plugins become: material rows, meshes, spheres, lights, camera, settings."""
+
+    def __init__(self, plugins: list[Plugin], extras: dict, source: str):
+        self.source = source
+        self.extras = extras
+        self.ids = {}
+        self._index(plugins)
+        self.rows: list[dict] = []
+        self.row_of: dict[int, int] = {}  # id(bsdf plugin) -> row
+        self.default_row = None
+        self.meshes = []
+        self.spheres = []
+        self.point = None
+        self.area = None  # (where, corner, edge_u, edge_v, power)
+        self.void = None
+        self.sensor = None
+        self.integrator = None
+        for p in plugins:  # top-level BSDFs take their rows in the order declared
+            if p.category == "bsdf":
+                self._row(p)
+        for p in plugins:
+            if p.category == "shape":
+                self._shape(p)
+            elif p.category == "emitter":
+                self._emitter(p)
+            elif p.category == "sensor":
+                if self.sensor is not None:
+                    raise SceneFileError(f"{p.where}: a second <sensor>; jaxrt renders one camera "
+                                         f"(the first is at {self.sensor.where}); remove one")
+                self.sensor = p
+            elif p.category == "integrator":
+                self.integrator = p
+            elif p.category not in ("bsdf", "texture"):
+                raise SceneFileError(f"{p.label()} cannot stand in <scene>; put it inside a shape or sensor")
+            elif p.category == "texture":
+                raise SceneFileError(f"{p.label()}: jaxrt reads no textures from scene files yet; "
+                                     "give the colour as <rgb>")
+
+    def _index(self, plugins):
+        for p in plugins:
+            if isinstance(p, Plugin):
+                if p.id is not None:
+                    if p.id in self.ids:
+                        raise SceneFileError(f"{p.where}: id {p.id!r} is declared twice (first at "
+                                             f"{self.ids[p.id].where}); give each object its own id")
+                    self.ids[p.id] = p
+                self._index(p.objects)
+
+    def _resolve(self, obj):
+        if isinstance(obj, tuple) and obj[0] == "ref":
+            _, ref, _, where = obj
+            if ref not in self.ids:
+                raise SceneFileError(f"{where}: <ref id=\"{ref}\"> names no object; declare one with "
+                                     f"id=\"{ref}\" (ids: {', '.join(self.ids) or 'none'})")
+            return self.ids[ref]
+        return obj
+
+    def _objects(self, p: Plugin, category: str) -> list[Plugin]:
+        out = []
+        for o in p.objects:
+            o = self._resolve(o)
+            if o.category == category:
+                out.append(o)
+            elif o.category not in ("bsdf", "emitter", "film", "sampler", "rfilter", "texture"):
+                raise SceneFileError(f"{o.label()} cannot stand inside {p.label().split(': ', 1)[1]}")
+        return out
+
+    def _check_children(self, p: Plugin, allowed: tuple):
+        for o in p.objects:
+            o = self._resolve(o)
+            if o.category == "texture":
+                raise SceneFileError(f"{o.label()}: jaxrt reads no textures from scene files yet; "
+                                     "give the colour as <rgb>")
+            if o.category not in allowed:
+                raise SceneFileError(f"{o.label()} cannot stand inside {p.label().split(': ', 1)[1]}; "
+                                     f"jaxrt reads {', '.join(allowed) or 'nothing'} there")
+
+    # Materials -------------------------------------------------------------
+
+    def _row(self, p: Plugin) -> int:
+        if id(p) not in self.row_of:
+            row = self._material(p)
+            extra = self.extras.get(f"{EXTRA}bsdf_{p.id}") if p.id else None
+            if extra is not None:
+                try:
+                    row = json.loads(extra)
+                except ValueError:
+                    raise SceneFileError(f"{p.where}: the parameter {EXTRA}bsdf_{p.id} is not JSON; "
+                                         "re-export the file") from None
+            self.row_of[id(p)] = len(self.rows)
+            self.rows.append(row)
+        return self.row_of[id(p)]
+
+    def _material(self, p: Plugin) -> dict:
+        from .. import materials
+
+        props = _Props(p)
+        self._check_children(p, ("bsdf",))
+        inner = [self._resolve(o) for o in p.objects]
+        if p.type == "diffuse":
+            row = dict(kind="diffuse", albedo=props.get("reflectance", "rgb", np.full(3, 0.5)).tolist())
+        elif p.type == "conductor":
+            material = props.get("material", "str", "none")
+            if material != "none":
+                raise SceneFileError(f"{p.props['material'][1]}: conductor material {material!r}; jaxrt's mirror "
+                                     "has a colour, not a metal's spectra: use material=\"none\" and "
+                                     "specular_reflectance")
+            row = dict(kind="mirror", albedo=props.get("specular_reflectance", "rgb", np.ones(3)).tolist())
+        elif p.type == "dielectric":
+            int_ior, ext_ior = _ior(props, "int_ior", NAMED_IOR["bk7"]), _ior(props, "ext_ior", NAMED_IOR["air"])
+            row = dict(kind="glass_fresnel", albedo=[1.0, 1.0, 1.0], ior=int_ior / ext_ior)
+        elif p.type == "twosided":  # jaxrt's surfaces are two-sided already
+            if len(inner) != 1:
+                raise SceneFileError(f"{p.label()} with {len(inner)} BSDFs; jaxrt shades both sides alike: "
+                                     "give one BSDF")
+            props.done()
+            return self._material(inner[0])
+        elif p.type == "blendbsdf":
+            weight = float(props.get("weight", "float", required=True))
+            kinds = [self._material(o) for o in inner]
+            pair = [k["kind"] for k in kinds]
+            if sorted(pair) != ["diffuse", "mirror"] or not np.allclose(kinds[pair.index("mirror")]["albedo"], 1.0):
+                raise SceneFileError(f"{p.label()}: jaxrt blends a diffuse BSDF with a white conductor "
+                                     f"(semi_specular), not {' and '.join(pair)}; use those two")
+            r = 1.0 - weight if pair[0] == "diffuse" else weight  # weight is the second BSDF's share
+            row = dict(kind="semi_specular", albedo=kinds[pair.index("diffuse")]["albedo"], reflectance=r)
+        elif p.type in materials.REGISTRY:  # a jaxrt kind of the same name: its parameters by name
+            kind = materials.get(p.type)
+            row = dict(kind=p.type)
+            for prm in kind.params:
+                v = props.get(prm.name, "rgb" if prm.size == 3 else "float", None)
+                if v is not None:
+                    row[prm.name] = np.asarray(v).tolist()
+        else:
+            supported = ", ".join(SUPPORTED["bsdf"] + tuple(k for k in materials.KINDS if k not in SUPPORTED["bsdf"]))
+            raise SceneFileError(f"{p.label()}: jaxrt has no BSDF {p.type!r}; use one of {supported}")
+        props.done()
+        return row
+
+    def _shape_row(self, p: Plugin) -> int:
+        bsdfs = self._objects(p, "bsdf")
+        if len(bsdfs) > 1:
+            raise SceneFileError(f"{p.label()} has {len(bsdfs)} BSDFs; give one")
+        if bsdfs:
+            return self._row(bsdfs[0])
+        if self.default_row is None:  # Mitsuba's default: diffuse, reflectance 0.5
+            self.default_row = len(self.rows)
+            self.rows.append(dict(kind="diffuse", albedo=[0.5, 0.5, 0.5]))
+        return self.default_row
+
+    # Shapes ------------------------------------------------------------------
+
+    def _shape(self, p: Plugin):
+        from ..meshes import Mesh, MeshError, load_mesh
+
+        props = _Props(p)
+        self._check_children(p, ("bsdf", "emitter"))
+        emitters = self._objects(p, "emitter")
+        row = self._shape_row(p)
+        m = props.get("to_world", "transform", None)
+        props.get("flip_normals", "bool", False)  # both sides are shaded alike
+        if p.type == "sphere":
+            centre = props.get("center", "point", np.zeros(3))
+            radius = float(props.get("radius", "float", 1.0))
+            if m is not None:
+                lin = m[:3, :3]
+                s = np.linalg.svd(lin, compute_uv=False)
+                if not np.allclose(s, s[0], rtol=1e-6):
+                    raise SceneFileError(f"{p.label()}: to_world scales unevenly {s.round(6).tolist()}; jaxrt's "
+                                         "spheres stay round: use one scale, or a mesh")
+                centre, radius = lin @ centre + m[:3, 3], radius * float(s[0])
+            if emitters:
+                raise SceneFileError(f"{p.label()}: jaxrt lights rectangles, not spheres; use a point emitter "
+                                     "or a rectangle with an area emitter")
+            props.done()
+            self.spheres.append((centre, radius, row))
+            return
+        if p.type in ("obj", "ply"):
+            name = props.get("filename", "str", required=True)
+            path = os.path.join(p.props["__folder__"][0], name)
+            try:
+                mesh = load_mesh(path)
+            except MeshError as e:
+                raise SceneFileError(f"{p.props['filename'][1]}: {e}") from None
+            if props.get("face_normals", "bool", False):
+                mesh = Mesh(mesh.vertices, mesh.faces, None, mesh.uvs, mesh.face_colour, mesh.name)
+        elif p.type == "rectangle":
+            mesh = Mesh(np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float64),
+                        np.array([[0, 1, 2], [2, 3, 0]]), name=p.where)
+        elif p.type == "cube":
+            c = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+            faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                              [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+            mesh = Mesh(c, faces, name=p.where)
+        elif p.type == "disk":
+            a = np.linspace(0, 2 * np.pi, DISK_SEGMENTS, endpoint=False)
+            v = np.concatenate([np.zeros((1, 3)), np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1)])
+            i = np.arange(DISK_SEGMENTS)
+            mesh = Mesh(v, np.stack([np.zeros_like(i), 1 + i, 1 + (i + 1) % DISK_SEGMENTS], 1), name=p.where)
+        else:
+            raise SceneFileError(f"{p.label()}: jaxrt has no shape {p.type!r}; use one of "
+                                 f"{', '.join(SUPPORTED['shape'])}")
+        props.done()
+        if m is not None:
+            try:
+                mesh = mesh.transformed(m)
+            except MeshError as e:
+                raise SceneFileError(f"{p.props['to_world'][1]}: {e}") from None
+        if emitters:
+            if len(emitters) > 1 or emitters[0].type != "area":
+                raise SceneFileError(f"{emitters[0].label()}: a shape carries one area emitter")
+            row = self._area(p, emitters[0], mesh, row)
+        self.meshes.append((mesh, row))
+
+    # Emitters ------------------------------------------------------------------
+
+    def _area(self, shape: Plugin, e: Plugin, mesh, row: int) -> int:
+        props = _Props(e)
+        radiance = props.get("radiance", "rgb", np.ones(3))
+        props.done(IGNORED["emitter"])
+        if self.area is not None:
+            raise SceneFileError(f"{e.label()}: a second area emitter; jaxrt has one area light (the first is at "
+                                 f"{self.area[0]}); merge them or use a point emitter")
+        corners = mesh.vertices[mesh.faces]
+        quad = _parallelogram(mesh)
+        if quad is None:
+            raise SceneFileError(f"{e.label()}: jaxrt's area light is a rectangle (a grid of point lights); "
+                                 f"this {shape.type} has {len(corners)} triangles: use type=\"rectangle\"")
+        corner, eu, ev = quad
+        area = float(np.linalg.norm(np.cross(eu, ev)))
+        # A Lambertian emitter of radiance L has intensity L A straight ahead; the grid of
+        # isotropic point lights of total power P has P / 4 pi: equal there.
+        self.area = (e.where, corner, eu, ev, 4 * np.pi * area * radiance)
+        if self.rows[row].get("kind") == "emitter":  # the file's own row (jaxrt_bsdf_...)
+            return row
+        self.rows.append(dict(kind="emitter", albedo=[1.0, 1.0, 1.0]))
+        return len(self.rows) - 1
+
+    def _emitter(self, p: Plugin):
+        props = _Props(p)
+        if p.type == "point":
+            m = props.get("to_world", "transform", None)
+            position = props.get("position", "point", None)
+            if position is None:
+                position = np.zeros(3) if m is None else m[:3, 3]
+            intensity = props.get("intensity", "rgb", np.ones(3))
+            props.done(IGNORED["emitter"])
+            if self.point is not None:
+                raise SceneFileError(f"{p.where}: a second point emitter; jaxrt has one point light (the first is at "
+                                     f"{self.point[0]}); remove one or use an area light")
+            self.point = (p.where, np.asarray(position, np.float64), 4 * np.pi * intensity)
+        elif p.type == "constant":
+            self.void = props.get("radiance", "rgb", np.ones(3))
+            props.done(IGNORED["emitter"])
+        elif p.type == "area":
+            raise SceneFileError(f"{p.label()}: an area emitter belongs inside a <shape type=\"rectangle\">")
+        else:
+            raise SceneFileError(f"{p.label()}: jaxrt has no emitter {p.type!r}; use point, area (in a "
+                                 "rectangle) or constant")
+
+    # Camera and settings -------------------------------------------------------
+
+    def camera(self, width=None, height=None):
+        """The :class:`jaxrt.Camera` of the sensor (jaxrt's default camera without one)."""
+        import jax.numpy as jnp
+
+        from .. import camera as cam
+
+        if self.sensor is None:
+            return cam.make_camera(width or 500, height or 500)
+        p = self.sensor
+        props = _Props(p)
+        self._check_children(p, ("film", "sampler"))
+        films = self._objects(p, "film")
+        w, h = FILM_DEFAULT
+        self.spp = 1
+        for f in films:
+            fp = _Props(f)
+            if f.type != "hdrfilm":
+                raise SceneFileError(f"{f.label()}: use <film type=\"hdrfilm\">")
+            w, h = fp.get("width", "int", w), fp.get("height", "int", h)
+            for r in f.objects:
+                r = self._resolve(r)
+                if r.category != "rfilter" or r.type not in SUPPORTED["rfilter"]:
+                    raise SceneFileError(f"{r.label()}: jaxrt reads rfilter box, tent or gaussian here (and "
+                                         "averages each pixel's samples with equal weights)")
+                _Props(r).done(IGNORED["rfilter"])
+            fp.done(IGNORED["film"])
+        for s in self._objects(p, "sampler"):
+            sp = _Props(s)
+            if s.type not in SUPPORTED["sampler"]:
+                raise SceneFileError(f"{s.label()}: jaxrt has no sampler {s.type!r}; use independent")
+            self.spp = sp.get("sample_count", "int", 4)
+            sp.done(IGNORED["sampler"])
+        w0, h0 = w, h
+        if width is not None or height is not None:
+            w, h = width or w, height or h
+        cam.check_size(w, h)
+        fov = props.get("fov", "float", None)
+        if fov is None:
+            raise SceneFileError(f"{p.label()} needs <float name=\"fov\" value=\"degrees\"/> "
+                                 "(jaxrt does not read focal_length)")
+        if not 0 < fov < 180:
+            raise SceneFileError(f"{p.props['fov'][1]}: fov {fov} is not an angle in (0, 180) degrees")
+        axis = props.get("fov_axis", "str", "x")
+        if axis not in ("x", "y", "smaller", "larger"):
+            raise SceneFileError(f"{p.props['fov_axis'][1]}: fov_axis {axis!r}; use x, y, smaller or larger")
+        if axis == "smaller":
+            axis = "x" if w0 <= h0 else "y"
+        elif axis == "larger":
+            axis = "x" if w0 >= h0 else "y"
+        tan = math.tan(math.radians(fov) / 2)
+        focal = (w0 / 2 / tan if axis == "x" else h0 / 2 / tan) * (w / w0)  # keep the field of view at another size
+        m = props.get("to_world", "transform", np.eye(4))
+        props.done(IGNORED["sensor"])
+        cols = m[:3, :3].astype(np.float64)
+        norms = np.linalg.norm(cols, axis=0)
+        if np.any(norms < 1e-12):
+            raise SceneFileError(f"{p.props['to_world'][1]}: the sensor's to_world is singular")
+        if not np.allclose(norms, 1.0, rtol=0, atol=1e-6):
+            cols = cols / norms
+        # Mitsuba's camera space: +x left, +y up, +z forward; jaxrt's: right, down, forward.
+        rotation = np.stack([-cols[:, 0], -cols[:, 1], cols[:, 2]], axis=1)
+        f32 = lambda v: jnp.asarray(np.asarray(v, np.float32))  # noqa: E731
+        return cam.Camera(f32(m[:3, 3]), f32(rotation), f32(focal), w, h)
+
+    def settings(self):
+        """The :class:`jaxrt.Settings`: the integrator's, radiometric model, or the file's ``jaxrt_settings``."""
+        from .. import integrators
+        from ..settings import Settings
+
+        text = self.extras.get(f"{EXTRA}settings")
+        if text is not None:
+            try:
+                return Settings(**json.loads(text))
+            except ValueError as e:
+                raise SceneFileError(f"{self.source}: parameter {EXTRA}settings: {e}") from None
+        changes = dict(model="physical", shadows=True, shading="direct")
+        spp = getattr(self, "spp", 1)
+        if spp > 1:
+            changes["aa"] = f"jittered:{spp}:all"
+        p = self.integrator
+        if p is not None:
+            props = _Props(p)
+            if p.type == "direct":
+                changes["integrator"] = "direct"
+            elif p.type == "path":
+                depth = props.get("max_depth", "int", -1)
+                changes["max_bounces"] = 10 if depth < 0 else max(depth - 1, 0)
+                if "path" in integrators.REGISTRY:
+                    changes["integrator"] = "path"
+                else:
+                    warnings.warn(f"{p.where}: jaxrt has no path tracer here; rendering with 'auto' (direct "
+                                  "light, plus mirror and glass bounces)", stacklevel=3)
+            else:
+                raise SceneFileError(f"{p.label()}: jaxrt has no integrator {p.type!r}; use direct or path "
+                                     f"(jaxrt's own: {', '.join(integrators.REGISTRY)})")
+            props.done(IGNORED["integrator"])
+        return Settings(**changes)
+
+
+def _parallelogram(mesh):
+    """``(corner, edge_u, edge_v)`` when the mesh is two triangles making a parallelogram, else ``None``."""
+    pts = np.unique(mesh.vertices[mesh.faces].reshape(-1, 3), axis=0)
+    if len(mesh.faces) != 2 or len(pts) != 4:
+        return None
+    for i in range(4):
+        others = [j for j in range(4) if j != i]
+        for a in range(3):
+            b, c = [others[k] for k in range(3) if k != a]
+            eu, ev = pts[b] - pts[i], pts[c] - pts[i]
+            if np.allclose(pts[i] + eu + ev, pts[others[a]], atol=1e-6 * (1 + np.abs(pts).max())):
+                return pts[i], eu, ev
+    return None
+
+
+# --------------------------------------------------------------------------
+# 3. The scene
+# --------------------------------------------------------------------------
+
+
+def load_scene(source, *, width: int | None = None, height: int | None = None, **params):
+    """Read a Mitsuba 3 scene (an XML file's path, or a ``load_dict``-style dict) into a :class:`jaxrt.Preset`.
+
+    Args:
+      source: path of a ``.xml`` file, or a dict as Mitsuba's ``load_dict`` takes
+        (``{"type": "scene", "shape": {"type": "ply", ...}, ...}``; relative
+        file names are relative to the working directory).
+      width, height: the image size, overriding the film's (the field of view
+        is kept).
+      params: values for the file's ``$name`` parameters (as Mitsuba's
+        ``load_file(path, name=value)``), overriding its ``<default>``.
+
+    Returns:
+      A :class:`jaxrt.Preset` named after the file, whose settings render it
+      radiometrically (``model="physical"``, no ambient term) unless the file
+      carries jaxrt's own (``jaxrt_settings``, written by :func:`export_scene`).
+
+    Raises:
+      SceneFileError: naming the file and line (or the dict key) and the fix,
+        for anything outside the supported subset (``docs/scene-files.md``),
+        a missing or malformed mesh, an undefined ``$name`` or ``<ref>``, an
+        include cycle; :class:`jaxrt.SceneError` for bad numbers.
+    """
+    from ..scene import make_scene
+    from ..scenes import Preset
+
+    if isinstance(source, dict):
+        if source.get("type") != "scene":
+            raise SceneFileError("dict: the top level must be {'type': 'scene', ...}")
+        folder = os.getcwd()
+        plugins = [_from_dict(v, f"dict[{k!r}]", folder) for k, v in source.items() if k != "type"]
+        extras, name = {k: str(v) for k, v in params.items()}, "dict"
+    else:
+        path = os.fspath(source)
+        plugins, extras = _parse_file(path, params)
+        name = os.path.splitext(os.path.basename(path))[0]
+    b = _Builder(plugins, extras, name)
+    camera = b.camera(width, height)
+    settings = b.settings()
+    if not b.rows:
+        b.rows.append(dict(kind="diffuse", albedo=[0.5, 0.5, 0.5]))
+    light_position, light_power = (np.zeros(3), np.zeros(3)) if b.point is None else b.point[1:]
+    ambient = _extra_vec(extras, "ambient", np.zeros(3))
+    void = b.void if b.void is not None else np.zeros(3)
+    sph = b.spheres
+    scene = make_scene(
+        meshes=b.meshes, materials=b.rows, light_position=light_position, light_power=light_power,
+        spheres_center=[s[0] for s in sph] if sph else None, spheres_radius=[s[1] for s in sph] if sph else None,
+        spheres_material=np.asarray([s[2] for s in sph]) if sph else None, ambient=ambient, void=void,
+    )
+    if b.area is not None:
+        scene = _with_area_light(scene, b.area, extras)
+    description = f"scene file {source if not isinstance(source, dict) else 'dict'}"
+    return Preset(name, description, scene, camera, settings)
+
+
+def _extra_vec(extras, key, default):
+    text = extras.get(EXTRA + key)
+    if text is None:
+        return default
+    return _numbers(text, f"parameter {EXTRA}{key}", key, (1, 3))
+
+
+def _with_area_light(scene, area, extras):
+    import jax.numpy as jnp
+
+    from ..lights import AreaLight
+    from ..scene import PointLight
+
+    _, corner, eu, ev, power = area
+    nx, ny, jittered = DEFAULT_GRID
+    text = extras.get(f"{EXTRA}area_light")
+    if text is not None:
+        d = json.loads(text)
+        corner, eu, ev, power = d["corner"], d["edge_u"], d["edge_v"], d["power"]
+        nx, ny, jittered = d["nx"], d["ny"], d["jittered"]
+    f32 = lambda v: jnp.asarray(np.asarray(v, np.float32))  # noqa: E731
+    light = AreaLight(f32(corner), f32(eu), f32(ev), f32(power), nx, ny, bool(jittered))
+    return scene.replace(area_light=light, light=PointLight(light.centre, light.power))
