@@ -207,7 +207,8 @@ def export_scene(preset, path, *, spp: int | None = None) -> list[str]:
         n = None if normals is None or not np.any(normals[used]) else normals[used]
         uv = None if uvs is None or not np.any(uvs[used]) else uvs[used]
         name = f"{stem}_{k:03d}.ply"
-        _write_ply(os.path.join(folder, name), points[used], local.reshape(-1, 3), n, uv)
+        # jaxrt's (v0, v1, v2) faces the way Mitsuba's (v0, v2, v1) does (see load_scene).
+        _write_ply(os.path.join(folder, name), points[used], local.reshape(-1, 3)[:, [0, 2, 1]], n, uv)
         written.append(os.path.join(folder, name))
         shape = _el(root, "shape", type="ply")
         _el(shape, "string", name="filename", value=name)

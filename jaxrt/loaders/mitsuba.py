@@ -677,6 +677,10 @@ class _Builder:
             raise SceneFileError(f"{p.label()}: jaxrt has no shape {p.type!r}; use one of "
                                  f"{', '.join(SUPPORTED['shape'])}")
         props.done()
+        # Mitsuba's face normal is cross(v1 - v0, v2 - v0), jaxrt's cross(v2 - v0, v1 - v0):
+        # (v0, v2, v1) keeps the side a normal (and a one-sided area emitter) faces.
+        mesh = Mesh(mesh.vertices, np.ascontiguousarray(mesh.faces[:, [0, 2, 1]]), mesh.normals, mesh.uvs,
+                    mesh.face_colour, mesh.name)
         if m is not None:
             try:
                 mesh = mesh.transformed(m)
