@@ -130,7 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenes", help="list the preset scenes")
     sub.add_parser("integrators", help="list the integrators (--integrator NAME)")
     r = sub.add_parser("render", help="render a preset scene to an image file")
-    r.add_argument("--scene", default="cornell", help="preset name (see 'jaxrt scenes'); default cornell")
+    r.add_argument("file", nargs="?", default=None, metavar="SCENE.xml",
+                   help="a Mitsuba 3 scene file to render (docs/scene-files.md), instead of --scene")
+    r.add_argument("--scene", default="cornell",
+                   help="preset name (see 'jaxrt scenes') or a Mitsuba 3 .xml scene file; default cornell")
     r.add_argument("--mesh", action="append", default=[], metavar="FILE",
                    help="add a mesh file (OBJ, PLY, STL, OFF, glTF/GLB) to the scene, scaled to fit "
                         "--mesh-size and standing on the floor at --mesh-at; repeatable")
@@ -198,7 +201,45 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop when another process gives no sign of life for this long (default 30)")
     r.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     r.add_argument("--no-cache", action="store_true", help="do not use the persistent compilation cache")
+    x = sub.add_parser("export", help="write a preset scene as a Mitsuba 3 XML file (meshes as PLY beside it)")
+    x.add_argument("out", nargs="?", default=None, metavar="OUT.xml", help="the scene file to write")
+    x.add_argument("--scene", default="cornell", help="preset name (see 'jaxrt scenes'); default cornell")
+    x.add_argument("--out", dest="out_flag", default=None, metavar="OUT.xml", help="the scene file to write")
+    x.add_argument("--width", type=_positive_int("--width"), default=None, help="image width (default: the preset's)")
+    x.add_argument("--height", type=_positive_int("--height"), default=None,
+                   help="image height (default: the preset's)")
+    x.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
+                   help="the area light's grid, as for render")
     return parser
+
+
+def scene_file(args) -> str | None:
+    """The scene file to render (the positional SCENE.xml, or --scene ending in .xml), else ``None``."""
+    if getattr(args, "file", None) is not None:
+        if args.scene != "cornell":
+            raise _UsageError(f"--scene: give a scene file or --scene, not both ({args.file} and {args.scene})")
+        return args.file
+    return args.scene if args.scene.lower().endswith(".xml") else None
+
+
+def _export(args) -> int:
+    from .loaders import export_scene
+    from .scenes import get_preset
+
+    out = args.out or args.out_flag
+    if out is None or (args.out and args.out_flag):
+        raise _UsageError("export: give the file to write once, e.g. jaxrt export --scene fig29 fig29.xml")
+    if not out.lower().endswith(".xml"):
+        raise _UsageError(f"export: {out!r} is not an .xml file; name the Mitsuba scene file e.g. {args.scene}.xml")
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        raise _UsageError(f"export: folder {folder} does not exist; create it first")
+    preset = get_preset(args.scene, args.width, args.height)
+    if args.lights:
+        preset = _with_lights(preset, args.lights)
+    written = export_scene(preset, out)
+    print(f"{preset.name}: {out} and {len(written) - 1} mesh file(s)", file=sys.stderr)
+    return 0
 
 
 #: ``render_tiles``' default tile size (``--tile-size``).
@@ -314,7 +355,13 @@ def _check_before_work(args) -> None:
             "each host device is a thread pool, so more devices than cores only adds compile time; "
             f"use --devices {host_device_limit()} or fewer"
         )
-    w0, h0 = default_size(args.scene)
+    path = scene_file(args)
+    if path is not None:
+        from .loaders.mitsuba import film_size
+
+        w0, h0 = film_size(path)
+    else:
+        w0, h0 = default_size(args.scene)
     args.width = w0 if args.width is None else args.width
     args.height = h0 if args.height is None else args.height
     check_size(args.width, args.height)
@@ -454,7 +501,13 @@ def _render(args) -> int:
     from .parallel import RenderInterrupted
     from .scenes import get_preset
 
-    preset = get_preset(args.scene, args.width, args.height)
+    path = scene_file(args)
+    if path is not None:
+        from .loaders import load_scene
+
+        preset = load_scene(path, width=args.width, height=args.height)
+    else:
+        preset = get_preset(args.scene, args.width, args.height)
     if args.mesh:
         preset = _with_meshes(preset, args)
     if args.lights:
@@ -752,6 +805,8 @@ def main(argv=None) -> int:
             return 0
         if args.command == "render":
             return _render(args)
+        if args.command == "export":
+            return _export(args)
         parser.print_help()
         return 2
     except (_UsageError, SceneError, ImageIOError) as e:

@@ -859,6 +859,19 @@ def _parallelogram(mesh):
 # --------------------------------------------------------------------------
 
 
+def film_size(path) -> tuple[int, int]:
+    """``(width, height)`` of the scene file's film (Mitsuba's default 768 x 576 without one)."""
+    plugins, _ = _parse_file(path, {})
+    w, h = FILM_DEFAULT
+    for p in plugins:
+        if p.category == "sensor":
+            for f in p.objects:
+                if isinstance(f, Plugin) and f.category == "film":
+                    w = f.props.get("width", (w,))[0]
+                    h = f.props.get("height", (h,))[0]
+    return w, h
+
+
 def load_scene(source, *, width: int | None = None, height: int | None = None, **params):
     """Read a Mitsuba 3 scene (an XML file's path, or a ``load_dict``-style dict) into a :class:`jaxrt.Preset`.
 

@@ -1,0 +1,256 @@
+"""Scene files (jaxrt.loaders): Mitsuba 3 XML and dicts in, Mitsuba 3 XML out, errors that name the line."""
+
+import math
+import os
+import textwrap
+
+import numpy as np
+import pytest
+import trimesh
+
+import jaxrt
+from jaxrt.camera import make_camera
+from jaxrt.loaders import SceneFileError, export_scene, load_scene
+from jaxrt.loaders.mitsuba import look_at_matrix
+
+
+def _same_scene(p, q):
+    """Every array of two presets' scenes and cameras, bit for bit (vertices as corners: the file
+    stores each material's run of triangles with its own vertex list)."""
+    a, b = p.scene, q.scene
+    pairs = [(a.triangles.vertices, b.triangles.vertices), (a.triangles.material, b.triangles.material),
+             (a.spheres.center, b.spheres.center), (a.spheres.radius, b.spheres.radius),
+             (a.spheres.material, b.spheres.material), (a.light.position, b.light.position),
+             (a.light.power, b.light.power), (a.ambient, b.ambient), (a.void, b.void),
+             (p.camera.position, q.camera.position), (p.camera.rotation, q.camera.rotation),
+             (p.camera.focal, q.camera.focal)]
+    pairs += [(a.materials.params[k], b.materials.params[k]) for k in a.materials.params]
+    for x, y in pairs:
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert a.materials.kinds == b.materials.kinds
+    assert (p.camera.width, p.camera.height) == (q.camera.width, q.camera.height)
+    assert p.settings == q.settings
+    assert (a.area_light is None) == (b.area_light is None)
+    if a.area_light is not None:
+        for k in ("corner", "edge_u", "edge_v", "power"):
+            np.testing.assert_array_equal(np.asarray(getattr(a.area_light, k)), np.asarray(getattr(b.area_light, k)))
+        assert (a.area_light.nx, a.area_light.ny, a.area_light.jittered) == (
+            b.area_light.nx, b.area_light.ny, b.area_light.jittered)
+
+
+# cornell: the default; fig02: flat shading; fig29: spheres, glass, mirror, semi-specular,
+# void and new colours; fig31: the area light; fig39: the closed room (fixture, 16x16 grid, AA).
+@pytest.mark.parametrize("name", ["cornell", "fig02", "fig29", "fig31", "fig39"])
+def test_export_then_load_gives_the_same_scene(tmp_path, name):
+    p = jaxrt.get_preset(name, 24, 24)
+    written = export_scene(p, tmp_path / f"{name}.xml")
+    assert all(os.path.isfile(f) for f in written)
+    _same_scene(p, load_scene(written[0]))
+
+
+def test_export_then_load_gives_the_same_image(tmp_path):
+    p = jaxrt.get_preset("fig15", 24, 24)  # spheres and shadows: every kind of primitive
+    q = load_scene(export_scene(p, tmp_path / "fig15.xml")[0])
+    a = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
+    b = np.asarray(jaxrt.render(q.scene, q.camera, q.settings))
+    np.testing.assert_array_equal(a, b)  # same arrays in, same program: the same bits out
+    assert a.max() > 0.1  # a lit box, not two black images
+
+
+def test_smooth_mesh_round_trips_with_its_normals(tmp_path):
+    ball = trimesh.creation.icosphere(subdivisions=1, radius=0.3)
+    ball.export(tmp_path / "ball.ply", vertex_normal=True)
+    mesh = jaxrt.meshes.load_mesh(tmp_path / "ball.ply")
+    assert mesh.normals is not None
+    p = jaxrt.get_preset("cornell", 16, 16)
+    p = jaxrt.Preset("ball", "a ball", jaxrt.scene.add_meshes(p.scene, [(mesh, jaxrt.make_material())]), p.camera,
+                     p.settings)
+    q = load_scene(export_scene(p, tmp_path / "scene.xml")[0])
+    _same_scene(p, q)
+    a, b = p.scene.triangles, q.scene.triangles
+    # The PLY stores the float32 normals; trimesh reads them back (renormalised: a few ulps).
+    np.testing.assert_allclose(np.asarray(b.normals)[np.asarray(b.faces)], np.asarray(a.normals)[np.asarray(a.faces)],
+                               atol=1e-6)
+
+
+def _write(folder, name, text):
+    path = folder / name
+    path.write_text(textwrap.dedent(text).strip() + "\n")
+    return path
+
+
+SCENE = """
+    <scene version="3.0.0">
+        <default name="half" value="0.5"/>
+        <default name="size" value="2"/>
+        <integrator type="direct"/>
+        <sensor type="perspective">
+            <float name="fov" value="$fov"/>
+            <transform name="to_world">
+                <lookat origin="0, 0, -3" target="0, 0, 0" up="0, -1, 0"/>
+            </transform>
+            <film type="hdrfilm">
+                <integer name="width" value="40"/>
+                <integer name="height" value="20"/>
+            </film>
+        </sensor>
+        <bsdf type="diffuse" id="grey"><rgb name="reflectance" value="$half"/></bsdf>
+        <bsdf type="twosided" id="red"><bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.1, 0.1"/></bsdf></bsdf>
+        <shape type="cube">
+            <transform name="to_world">
+                <scale value="0.25"/>
+                <rotate y="1" angle="90"/>
+                <translate x="0.5" y="$size" z="0"/>
+            </transform>
+            <ref id="red"/>
+        </shape>
+        <shape type="rectangle">
+            <transform name="to_world">
+                <matrix value="2 0 0 0  0 0 2 1  0 2 0 0  0 0 0 1"/>
+            </transform>
+            <ref id="grey"/>
+        </shape>
+        <shape type="sphere">
+            <point name="center" x="0" y="0" z="1"/>
+            <float name="radius" value="0.5"/>
+            <transform name="to_world"><scale value="2"/></transform>
+            <bsdf type="conductor"/>
+        </shape>
+        <shape type="sphere">
+            <bsdf type="dielectric"><float name="int_ior" value="1.5"/><string name="ext_ior" value="water"/></bsdf>
+        </shape>
+        <shape type="sphere">
+            <point name="center" value="3, 0, 0"/>
+            <bsdf type="blendbsdf">
+                <float name="weight" value="0.25"/>
+                <bsdf type="diffuse"><rgb name="reflectance" value="0.2, 0.4, 0.6"/></bsdf>
+                <bsdf type="conductor"><string name="material" value="none"/></bsdf>
+            </bsdf>
+        </shape>
+        <include filename="lights.xml"/>
+    </scene>
+"""
+LIGHTS = """
+    <scene version="3.0.0">
+        <emitter type="point">
+            <point name="position" value="0, -0.5, -0.7"/>
+            <rgb name="intensity" value="1, 2, 3"/>
+        </emitter>
+        <emitter type="constant"><rgb name="radiance" value="0.1, 0.2, 0.3"/></emitter>
+    </scene>
+"""
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    _write(tmp_path, "lights.xml", LIGHTS)
+    return _write(tmp_path, "scene.xml", SCENE)
+
+
+def test_a_hand_written_file_maps_onto_jaxrt(scene_file):
+    p = load_scene(scene_file, fov=str(math.degrees(2 * math.atan(0.5))))
+    s = p.scene
+    # The cube: [-1, 1]^3 scaled by 0.25, turned 90 degrees about y (x -> -z), moved to (0.5, 2, 0).
+    corners = np.asarray(s.triangles.vertices)[:12].reshape(-1, 3)
+    np.testing.assert_allclose(corners.min(0), [0.25, 1.75, -0.25], atol=1e-6)  # float32 of a rotation: ulps
+    np.testing.assert_allclose(corners.max(0), [0.75, 2.25, 0.25], atol=1e-6)
+    # The rectangle's matrix (row-major) takes (x, y, 0) to (2x, 1, 2y).
+    rect = np.asarray(s.triangles.vertices)[12:].reshape(-1, 3)
+    np.testing.assert_array_equal(np.unique(rect, axis=0), [[-2, 1, -2], [-2, 1, 2], [2, 1, -2], [2, 1, 2]])
+    # Spheres: centre and radius under to_world's uniform scale; Mitsuba's defaults.
+    np.testing.assert_array_equal(np.asarray(s.spheres.center), [[0, 0, 2], [0, 0, 0], [3, 0, 0]])
+    np.testing.assert_array_equal(np.asarray(s.spheres.radius), [1.0, 1.0, 1.0])
+    kinds = [s.materials.kinds[i] for i in np.asarray(s.spheres.material)]
+    assert kinds == ["mirror", "glass_fresnel", "semi_specular"]
+    rows = np.asarray(s.spheres.material)
+    assert float(s.materials.ior[rows[1]]) == np.float32(1.5 / 1.3330)  # int_ior / ext_ior ('water')
+    assert float(s.materials.reflectance[rows[2]]) == 0.75  # the diffuse BSDF's share, 1 - weight
+    np.testing.assert_allclose(np.asarray(s.materials.albedo[rows[2]]), [0.2, 0.4, 0.6], rtol=1e-7)
+    # The declared BSDFs hold the first rows, in order; $half filled the grey one.
+    assert s.materials.kinds[:2] == ("diffuse", "diffuse")
+    np.testing.assert_array_equal(np.asarray(s.materials.albedo[0]), [0.5, 0.5, 0.5])
+    # Lights (from the include): P = 4 pi I; the constant emitter is the void colour.
+    np.testing.assert_allclose(np.asarray(s.light.power), 4 * np.pi * np.array([1, 2, 3]), rtol=1e-7)
+    np.testing.assert_allclose(np.asarray(s.void), [0.1, 0.2, 0.3], rtol=1e-7)
+    np.testing.assert_array_equal(np.asarray(s.ambient), [0, 0, 0])
+    # The lookat is jaxrt's default camera; fov 2 atan(1/2) along x is f = W.
+    c, ref = p.camera, make_camera(40, 20)
+    np.testing.assert_allclose(np.asarray(c.rotation), np.asarray(ref.rotation), atol=1e-7)
+    np.testing.assert_array_equal(np.asarray(c.position), np.asarray(ref.position))
+    assert (c.width, c.height) == (40, 20) and float(c.focal) == pytest.approx(40, rel=1e-6)
+    assert p.settings.integrator == "direct" and p.settings.model == "physical"
+
+
+def test_size_override_keeps_the_field_of_view(scene_file):
+    p = load_scene(scene_file, width=80, height=40, fov="30")
+    assert (p.camera.width, p.camera.height) == (80, 40)
+    assert float(p.camera.fov_degrees) == pytest.approx(30, rel=1e-6)
+
+
+def test_a_dict_reads_like_the_file(tmp_path):
+    d = {
+        "type": "scene",
+        "sensor": {"type": "perspective", "fov": 40.0, "to_world": look_at_matrix([1, 2, 3], [0, 0, 0], [0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": 16, "height": 16}},
+        "box": {"type": "cube", "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.1, 0.2, 0.3]}}},
+        "light": {"type": "point", "position": [0, -2, 0], "intensity": {"type": "rgb", "value": 2.0}},
+    }
+    p = load_scene(d)
+    assert p.scene.triangles.count == 12
+    np.testing.assert_allclose(np.asarray(p.scene.materials.albedo[0]), [0.1, 0.2, 0.3], rtol=1e-7)
+    np.testing.assert_allclose(np.asarray(p.scene.light.power), [8 * np.pi] * 3, rtol=1e-7)
+    # Mitsuba's camera looks along +z of to_world; jaxrt's forward is the same, right = -left.
+    fwd = -np.array([1, 2, 3]) / np.sqrt(14)
+    np.testing.assert_allclose(np.asarray(p.camera.forward), fwd, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(p.camera.down) @ np.array([0, 1, 0]) < 0, True)  # up is +y here
+
+
+def _bad(tmp_path, body, **params):
+    _write(tmp_path, "lights.xml", LIGHTS)
+    path = _write(tmp_path, "bad.xml", f'<scene version="3.0.0">\n{body}\n</scene>')
+    with pytest.raises(SceneFileError) as e:
+        load_scene(path, **params)
+    return str(e.value)
+
+
+@pytest.mark.parametrize("body, line, words", [
+    ('<shape type="cube"><bsdf type="roughplastic"/></shape>', 2, ["roughplastic", "diffuse", "dielectric"]),
+    ('<shape type="teapot"/>', 2, ["teapot", "rectangle"]),
+    ('<camera type="perspective"/>', 2, ["<camera>", "sensor"]),
+    ('<shape type="cube"><float name="size" value="1"/></shape>', 2, ["'size'", "to_world"]),
+    ('<shape type="cube"><ref id="nope"/></shape>', 2, ["nope", "declare"]),
+    ('<shape type="cube"><rgb name="x" value="$colour"/></shape>', 2, ["$colour", "<default"]),
+    ('<shape type="ply"><string name="filename" value="missing.ply"/></shape>', 2, ["missing.ply", "no such"]),
+    ('<shape type="obj"/>', 2, ["filename"]),
+    ('<emitter type="spot"/>', 2, ["spot", "point"]),
+    ('<shape type="cube"><bsdf type="diffuse"><texture type="bitmap" name="reflectance"/></bsdf></shape>', 2,
+     ["texture", "<rgb>"]),
+    ('<shape type="cube"><bsdf type="diffuse"><spectrum name="reflectance" value="400:0.1, 700:0.5"/></bsdf></shape>',
+     2, ["spectrum", "rgb"]),
+    ('<shape type="sphere"><emitter type="area"/></shape>', 2, ["rectangle"]),
+    ('<include filename="bad.xml"/>', 2, ["itself", "cycle"]),
+    ('<shape type="cube">', 3, ["well-formed"]),
+    ('<include filename="lights.xml"/>\n<emitter type="point"/>', 3, ["second point emitter"]),
+    ('<shape type="cube"><bsdf type="conductor"><string name="material" value="Au"/></bsdf></shape>', 2,
+     ["Au", "specular_reflectance"]),
+])
+def test_bad_files_name_the_line_and_the_fix(tmp_path, body, line, words):
+    message = _bad(tmp_path, body)
+    assert f"bad.xml:{line}" in message, message
+    for w in words:
+        assert w in message, message
+    assert "\n" not in message
+
+
+def test_cli_exports_and_refuses(tmp_path, capsys):
+    from jaxrt.cli import main
+
+    out = tmp_path / "fig15.xml"
+    assert main(["export", "--scene", "fig15", "--width", "16", "--height", "16", str(out)]) == 0
+    _same_scene(jaxrt.get_preset("fig15", 16, 16), load_scene(out))
+    assert main(["export", "--scene", "fig15", str(tmp_path / "no" / "x.xml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    bad = _write(tmp_path, "bad.xml", '<scene version="3.0.0"><shape type="teapot"/></scene>')
+    assert main(["render", str(bad), "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.xml:1" in err and "teapot" in err
