@@ -98,6 +98,7 @@ nav:
       - howto/your-own-scene.md
       - howto/extend.md
       - howto/load-a-mesh.md
+      - scene-files.md
       - howto/devices.md
       - distributed.md
       - howto/mitsuba.md

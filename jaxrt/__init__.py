@@ -24,11 +24,12 @@ from .vec import V3
 from .scene import Materials, PointLight, Scene, SceneError, Spheres, Triangles, make_material, make_scene
 from .scenes import PRESETS, Preset, cornell_scene, get_preset
 from .io import load_image, save_image
+from .loaders import export_scene, load_scene
 
 __all__ = [
     "AntiAliasing", "Camera", "Materials", "PointLight", "PRESETS", "Preset", "RenderInterrupted", "Scene",
     "SceneError", "Settings", "SettingsError", "Spheres", "Stats", "Triangles", "V3", "accel", "antialias",
-    "camera", "camera_rays", "compiled_count", "cornell_scene", "geometry", "get_preset", "integrators", "load_image", "look_at",
+    "camera", "camera_rays", "compiled_count", "cornell_scene", "export_scene", "geometry", "get_preset", "integrators", "load_image", "load_scene", "look_at",
     "make_camera", "make_intersector", "make_material", "make_scene", "materials", "move", "move_light",
     "primary_rays", "render", "render_image", "render_pixels", "render_points", "render_tiles", "rotate_yaw",
     "save_image", "scene", "shading", "vec",
