@@ -180,7 +180,7 @@ def grid_direct_light(scene, srf, intersector, rng: RandomContext | None) -> V3:
     else:
         prefix = jnp.zeros((n,), jnp.uint32)
     # The shadow segments start where the point light's start.
-    origin = spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
+    origin = spawn(srf.point, srf.spawn_normal, srf.t, extent=srf.extent)
     point, normal, prefix, origin = (padded(a) for a in (srf.point.stack(), srf.normal.stack(), prefix,
                                                          origin.stack()))
     rect = (light.corner, light.edge_u, light.edge_v)

@@ -85,6 +85,15 @@ class Surface(NamedTuple):
     extent: Array
     prim: Array
     table: Array
+    #: ``None``, or (smooth shading, when the mesh has vertex normals) the unit
+    #: geometric normal facing the incoming ray, along which secondary rays leave:
+    #: an interpolated ``normal`` may graze the surface where the facet does not.
+    facing: "V3 | None" = None
+
+    @property
+    def spawn_normal(self) -> V3:
+        """The unit normal along which secondary rays leave (:func:`spawn`): the facet's, facing the ray."""
+        return self.normal if self.facing is None else self.facing
 
     def column(self, k: int) -> Array:
         """Column ``k`` of the hit table for each ray's primitive, ``(N,)``.
@@ -126,13 +135,54 @@ def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
         n2 = dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
         normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
     # (Triangles.normal is unit already.)
+    facing = face_forward(normal, d)
+    shading, spawn_along = facing, None
+    if scene.triangles.normals is not None:  # static: only meshes with vertex normals pay for this
+        shading, spawn_along = smooth_normal(scene, prim, point, facing), facing
     return srf._replace(
         point=point,
-        normal=face_forward(normal, d),
+        normal=shading,
         geometric_normal=normal,
         material=jnp.where(found, srf.column(MATERIAL).astype(jnp.int32), 0),
         extent=jnp.where(found, srf.column(EXTENT), 0.0),
+        facing=spawn_along,
     )
+
+
+def barycentrics(scene, prim: Array, point: V3) -> tuple[Array, Array, Array]:
+    """``(b0, b1, b2)``, each ``(N,)``: ``point = b0 v0 + b1 v1 + b2 v2`` on triangle ``prim``
+    (least squares in the triangle's plane, so a point a few ulps off the plane still gets weights
+    summing to 1). Rays that hit a sphere get the weights of triangle 0 (unused)."""
+    tri = scene.triangles
+    f = tri.faces[jnp.clip(prim, 0, tri.count - 1)]
+    v0, v1, v2 = (V3(*tri.points[f[:, k]].T) for k in range(3))
+    e1, e2, q = v1 - v0, v2 - v0, point - v0
+    d11, d12, d22 = dot(e1, e1), dot(e1, e2), dot(e2, e2)
+    q1, q2 = dot(q, e1), dot(q, e2)
+    den = d11 * d22 - d12 * d12
+    den = jnp.where(den > 0, den, 1.0)
+    b1 = (d22 * q1 - d12 * q2) / den
+    b2 = (d11 * q2 - d12 * q1) / den
+    return 1.0 - b1 - b2, b1, b2
+
+
+def smooth_normal(scene, prim: Array, point: V3, facing: V3) -> V3:
+    """The shading normal of smooth meshes: the vertex normals interpolated with the hit's
+    barycentrics, unit, on the side of ``facing`` (the geometric normal facing the ray).
+
+    Flipped to ``facing``'s side, so a surface is never shaded as seen from its other
+    side; faces without vertex normals (zero rows: the course box beside a loaded mesh) and
+    spheres keep ``facing``.
+    """
+    tri = scene.triangles
+    b = barycentrics(scene, prim, point)
+    f = tri.faces[jnp.clip(prim, 0, tri.count - 1)]
+    n = V3(*sum(b[k][:, None] * tri.normals[f[:, k]] for k in range(3)).T)
+    n2 = dot(n, n)
+    smooth = (n2 > 1e-12) & (prim < tri.count)
+    n = n * jnp.where(smooth, jax.lax.rsqrt(jnp.where(smooth, n2, 1.0)), 0.0)
+    n = V3(*(jnp.where(dot(n, facing) < 0, -c, c) for c in n))
+    return V3(*(jnp.where(smooth, a, g) for a, g in zip(n, facing)))
 
 
 def spawn(point: V3, normal: V3, t: Array, toward=1, extent=0.0) -> V3:
@@ -174,10 +224,12 @@ def point_light_factor(scene, srf: Surface, intersector=None, viewer=None) -> Ar
     """
     light = V3.of(scene.light.position)
     g = irradiance_factor(light - srf.point, srf.normal)
+    if srf.facing is not None:  # smooth shading: no light from behind the facet itself
+        g = jnp.where(dot(light - srf.point, srf.facing) > 0, g, 0.0)
     if intersector is None:
         return g
     with jax.named_scope("shadow_rays"):
-        origin = spawn(srf.point, srf.normal, srf.t, extent=srf.extent)
+        origin = spawn(srf.point, srf.spawn_normal, srf.t, extent=srf.extent)
         blocked = intersector.occluded(scene, light, origin - light, jnp.ones_like(srf.t), viewer=viewer)
     return jnp.where(blocked, 0.0, g)
 
