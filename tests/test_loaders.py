@@ -254,3 +254,23 @@ def test_cli_exports_and_refuses(tmp_path, capsys):
     assert main(["render", str(bad), "-o", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "bad.xml:1" in err and "teapot" in err
+
+
+def test_a_mesh_file_without_normals_is_smooth_as_in_mitsuba(tmp_path):
+    box = trimesh.creation.box(extents=(2, 2, 2))  # 8 shared corners, 12 triangles
+    box.export(tmp_path / "box.ply", vertex_normal=False)
+    body = '<shape type="ply"><string name="filename" value="box.ply"/>{}</shape>'
+    smooth = load_scene(_write(tmp_path, "a.xml", f'<scene version="3.0.0">{body.format("")}</scene>')).scene
+    # Angle-weighted: each corner sees 90 degrees of each of its three faces, so its normal is
+    # the corner's direction (1, 1, 1) / sqrt(3) up to sign, whatever the triangulation.
+    t = smooth.triangles
+    n, p = np.asarray(t.normals)[np.asarray(t.faces)], np.asarray(t.points)[np.asarray(t.faces)]
+    np.testing.assert_allclose(np.abs(n), np.abs(p) / np.sqrt(3), atol=1e-6)  # float32 of 1/sqrt(3)
+    flat = '<boolean name="face_normals" value="true"/>'
+    assert load_scene(_write(tmp_path, "b.xml", f'<scene version="3.0.0">{body.format(flat)}</scene>')
+                      ).scene.triangles.normals is None
+
+
+def test_bad_numbers_name_the_shape(tmp_path):
+    message = _bad(tmp_path, '<shape type="cube">\n<transform name="to_world"><scale value="1e39"/></transform></shape>')
+    assert "bad.xml:2" in message and 'shape type="cube"' in message and "float32" in message, message

@@ -485,6 +485,7 @@ class _Builder:
         self.row_of: dict[int, int] = {}  # id(bsdf plugin) -> row
         self.default_row = None
         self.meshes = []
+        self.wheres = []
         self.spheres = []
         self.point = None
         self.area = None  # (where, corner, edge_u, edge_v, power)
@@ -660,6 +661,9 @@ class _Builder:
                 raise SceneFileError(f"{p.props['filename'][1]}: {e}") from None
             if props.get("face_normals", "bool", False):
                 mesh = Mesh(mesh.vertices, mesh.faces, None, mesh.uvs, mesh.face_colour, mesh.name)
+            elif mesh.normals is None:  # as Mitsuba does: smooth, from the faces
+                mesh = Mesh(mesh.vertices, mesh.faces, vertex_normals(mesh.vertices, mesh.faces), mesh.uvs,
+                            mesh.face_colour, mesh.name)
         elif p.type == "rectangle":
             mesh = Mesh(np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float64),
                         np.array([[0, 1, 2], [2, 3, 0]]), name=p.where)
@@ -691,6 +695,7 @@ class _Builder:
                 raise SceneFileError(f"{emitters[0].label()}: a shape carries one area emitter")
             row = self._area(p, emitters[0], mesh, row)
         self.meshes.append((mesh, row))
+        self.wheres.append(p.label())
 
     # Emitters ------------------------------------------------------------------
 
@@ -839,6 +844,22 @@ class _Builder:
         return Settings(**changes)
 
 
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(V, 3)`` unit vertex normals weighted by each face's angle at the vertex (Thürmer and
+    Wüthrich 1998, what Mitsuba 3 computes for a mesh file without normals), along
+    ``cross(v1 - v0, v2 - v0)`` of the file's winding; 0 for a vertex no face uses."""
+    v = np.asarray(vertices, np.float64)[faces]  # (F, 3, 3)
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    out = np.zeros((len(vertices), 3))
+    for k in range(3):
+        a, b = v[:, (k + 1) % 3] - v[:, k], v[:, (k + 2) % 3] - v[:, k]
+        cos = np.sum(a * b, 1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+        np.add.at(out, faces[:, k], np.arccos(np.clip(cos, -1, 1))[:, None] * n)
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.where(length > 0, out / np.maximum(length, 1e-300), 0.0)
+
+
 def _parallelogram(mesh):
     """``(corner, edge_u, edge_v)`` when the mesh is two triangles making a parallelogram, else ``None``."""
     pts = np.unique(mesh.vertices[mesh.faces].reshape(-1, 3), axis=0)
@@ -917,11 +938,17 @@ def load_scene(source, *, width: int | None = None, height: int | None = None, *
     ambient = _extra_vec(extras, "ambient", np.zeros(3))
     void = b.void if b.void is not None else np.zeros(3)
     sph = b.spheres
-    scene = make_scene(
-        meshes=b.meshes, materials=b.rows, light_position=light_position, light_power=light_power,
-        spheres_center=[s[0] for s in sph] if sph else None, spheres_radius=[s[1] for s in sph] if sph else None,
-        spheres_material=np.asarray([s[2] for s in sph]) if sph else None, ambient=ambient, void=void,
-    )
+    try:
+        scene = make_scene(
+            meshes=b.meshes, materials=b.rows, light_position=light_position, light_power=light_power,
+            spheres_center=[s[0] for s in sph] if sph else None, spheres_radius=[s[1] for s in sph] if sph else None,
+            spheres_material=np.asarray([s[2] for s in sph]) if sph else None, ambient=ambient, void=void,
+        )
+    except SceneError as e:  # name the shape the numbers came from
+        m = re.match(r"meshes\[(\d+)\]", str(e))
+        if m is None:
+            raise SceneFileError(f"{name}: {e}") from None
+        raise SceneFileError(f"{b.wheres[int(m.group(1))]}: {e}") from None
     if b.area is not None:
         scene = _with_area_light(scene, b.area, extras)
     description = f"scene file {source if not isinstance(source, dict) else 'dict'}"
