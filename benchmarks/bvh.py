@@ -52,6 +52,11 @@ def frame(scene, size: int, kernel: str):
     return fn, p.camera
 
 
+#: Past this many triangles even a 64 x 64 brute-force frame does not fit in memory (at 81 920 it
+#: asked XLA for 322 GB), so the BVH frame is not compared against one.
+SMALL_BRUTE_MAX = 25000
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 3, 5, 6, 7, 8])
@@ -87,10 +92,12 @@ def main() -> None:
         if "fast" in images:
             diff = float(np.abs(images["bvh"] - images["fast"]).max())
             diff_note = f"{diff:.1e}"
-        else:
+        elif n <= SMALL_BRUTE_MAX:
             small = {kern: np.asarray(frame(scene, 64, kern)[0](scene, frame(scene, 64, kern)[1]))
                      for kern in ("bvh", "fast")}
             diff_note = f"{float(np.abs(small['bvh'] - small['fast']).max()):.1e} (64²)"
+        else:
+            diff_note = "–"
         bvh_ms = median_ms(samples["bvh"])
         brute = (f"{compiles['fast']:.1f} | {median_ms(samples['fast']):.0f} | {median_ms(samples['fast']) / bvh_ms:.2f}"
                  if "fast" in samples else "– | – | –")
