@@ -108,6 +108,15 @@ def _stops(name):
     return parse
 
 
+def _flare_spec(text):
+    from .flare import FlareError, parse_flare
+
+    try:
+        return parse_flare(text)
+    except FlareError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _aov_list(text):
     from .aov import AOVS
 
@@ -182,6 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--aov", type=_aov_list, default=None, metavar="depth,normal,albedo,position",
                    help="also write auxiliary outputs of the camera rays (float32): layers of the same "
                         "file for .exr, else NAME.depth.exr etc. beside it; depth is inf on a miss")
+    r.add_argument("--flare", type=_flare_spec, nargs="?", const="", default=None, metavar="KEY=VALUE,...",
+                   help="add a lens flare to the linear frame (starburst of the aperture, halo, ghosts; "
+                        "light moved, none added): e.g. --flare, --flare blades=5,threshold=2,strength=0.2 "
+                        "(keys: jaxrt.flare.Flare; docs/flare-and-water.md)")
     r.add_argument("--frames", type=_positive_int("--frames"), default=None,
                    help="render a fly-through of N frames (the camera moves as in figs 3-6): "
                         "numbered files, or one animated .gif")
@@ -554,6 +567,7 @@ def _render_distributed(args, preset, settings, cluster) -> int:
                         f"gathering {moved / 1e6:.2f} MB); process 0 writes {args.out}")
         return 0
     if args.frames:
+        frames = [with_flare(args, f) for f in frames]
         if args.out.lower().endswith(".gif"):
             written = [io.save_animation(args.out, frames, exposure=args.exposure)]
         else:
@@ -578,12 +592,24 @@ def _write(args, image, aovs):
     """The frame (and AOVs: layers of an .exr, else files beside it); ``(path, description of extras)``."""
     from . import io
 
+    image = with_flare(args, image)
     if aovs and io.image_format(args.out) == ".exr":
         path = io.save_layers(args.out, {"RGB": image, **aovs})
         return path, f" (layers {', '.join(aovs)})"
     path = io.save_image(args.out, image, exposure=args.exposure)
     written = [io.save_layers(p, {n: aovs[n]}) for n, p in aov_paths(args.out, aovs).items()]
     return path, f" and {', '.join(map(str, written))}" if written else ""
+
+
+def with_flare(args, image):
+    """``image`` with ``--flare``'s lens flare (:func:`jaxrt.flare.lens_flare`), or unchanged without it."""
+    if getattr(args, "flare", None) is None:
+        return image
+    import numpy as np
+
+    from .flare import lens_flare
+
+    return np.asarray(lens_flare(image, args.flare))
 
 
 def _save_partial(args, stop) -> int:
@@ -659,7 +685,7 @@ def _render_frames(args, preset, settings) -> int:
             group = cameras[k : k + batch]
             group += [group[-1]] * (batch - len(group))  # one static batch size: one executable
             out = np.asarray(render_batch(preset.scene, stack_cameras(group), settings, args.seed))
-            frames.extend(out[: len(cameras) - k])
+            frames.extend(with_flare(args, f) for f in out[: len(cameras) - k])
             bar.update(min(batch, len(cameras) - k))
     seconds = time.perf_counter() - start
     if args.out.lower().endswith(".gif"):
