@@ -190,6 +190,8 @@ class Scene:
         the point light for direct light (§11); whether there is one is static.
       bvh: ``None``, or a :class:`jaxrt.accel.bvh.BVH` over the triangles
         (built by :func:`make_scene` for large scenes; ``kernel="auto"`` uses it).
+      textures: ``None``, or :class:`jaxrt.textures.Textures` bound to material
+        parameters (:func:`jaxrt.textures.with_textures`); whether there are any is static.
     """
 
     triangles: Triangles
@@ -200,6 +202,7 @@ class Scene:
     void: Array
     area_light: "object | None" = None
     bvh: "object | None" = None
+    textures: "object | None" = None
 
     @property
     def has_spheres(self) -> bool:

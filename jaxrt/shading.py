@@ -73,7 +73,9 @@ class Surface(NamedTuple):
     largest coordinate magnitude of the hit primitive, which bounds the
     float32 error of the intersection (see :func:`spawn`); ``prim`` the
     primitive (0 on a miss) and ``table`` the :func:`hit_table` its
-    parameters are read from (:meth:`column`, :meth:`param`).
+    parameters are read from (:meth:`column`, :meth:`param`); ``uv`` the
+    hit's texture coordinates and ``textures`` the scene's
+    :class:`jaxrt.textures.Textures` (both ``None`` in a scene without textures).
     """
 
     point: V3
@@ -85,6 +87,8 @@ class Surface(NamedTuple):
     extent: Array
     prim: Array
     table: Array
+    uv: tuple | None = None
+    textures: object | None = None
 
     def column(self, k: int) -> Array:
         """Column ``k`` of the hit table for each ray's primitive, ``(N,)``.
@@ -98,8 +102,14 @@ class Surface(NamedTuple):
         """Material parameter ``name`` of each ray's primitive: ``(N,)``, or a :class:`V3` for colours."""
         k, size = materials.column(name)
         if size == 1:
-            return self.column(FIRST_PARAM + k)
-        return V3(*(self.column(FIRST_PARAM + k + i) for i in range(3)))
+            value = self.column(FIRST_PARAM + k)
+        else:
+            value = V3(*(self.column(FIRST_PARAM + k + i) for i in range(3)))
+        if self.textures is not None:  # static: an untextured scene traces none of this
+            from .textures import textured
+
+            value = textured(self.textures, name, self.material, self.uv, value)
+        return value
 
 
 def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
@@ -126,6 +136,10 @@ def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
         n2 = dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
         normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
     # (Triangles.normal is unit already.)
+    if scene.textures is not None:
+        from .textures import surface_uv
+
+        srf = srf._replace(uv=surface_uv(scene, point, normal, prim), textures=scene.textures)
     return srf._replace(
         point=point,
         normal=face_forward(normal, d),
