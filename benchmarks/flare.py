@@ -1,7 +1,7 @@
 """Lens flare (jaxrt.flare): the cost of the pass against the Whitted frame it post-processes.
 
     flock /tmp/jaxrt-bench.lock python benchmarks/flare.py               # 500 x 500, fig17 (Whitted)
-    python benchmarks/flare.py --size 128 --repeats 2
+    python benchmarks/flare.py --size 128 --repeats 2 --downsample 2
 
 The frame is the ``fig17`` preset (glass and mirrors: the Whitted integrator)
 rendered with ``jaxrt.render`` (one jit); the flare is
@@ -38,6 +38,7 @@ def main() -> None:
     ap.add_argument("--scene", default="fig17")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--downsample", type=int, nargs="+", default=[1, 2, 4], help="flare resolutions to compare")
     args = ap.parse_args()
     header("lens flare pass against a Whitted frame")
     print(f"source: {source_state()}; load average at start: {os.getloadavg()[0]:.2f}")
@@ -46,27 +47,33 @@ def main() -> None:
     t0 = time.perf_counter()
     frame = render(p.scene, p.camera).block_until_ready()
     t_frame_compile = time.perf_counter() - t0
-    flare = Flare()
-    t0 = time.perf_counter()
-    flare_kernels(flare, args.size, args.size)
-    t_kernels = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out = lens_flare(frame, flare).block_until_ready()
-    t_flare_compile = time.perf_counter() - t0
-    samples = time_in_turns({
-        "frame": lambda: render(p.scene, p.camera).block_until_ready(),
-        "flare": lambda: lens_flare(frame, flare).block_until_ready(),
-    }, repeats=args.repeats, rounds=args.rounds)
-    f_in = np.asarray(frame, np.float64).sum((0, 1))
-    f_out = np.asarray(out, np.float64).sum((0, 1))
-    frame_ms, flare_ms = median_ms(samples["frame"]), median_ms(samples["flare"])
-    print(f"{args.scene} {args.size}x{args.size}, integrator {p.settings.integrator}")
-    print(f"first call (compile + run): frame {t_frame_compile:.2f} s, flare {t_flare_compile:.2f} s; "
-          f"flare kernels (NumPy, cached) {t_kernels:.2f} s")
-    print(f"| pass | median ms |\n|---|---|\n| Whitted frame | {frame_ms:.1f} |\n| flare | {flare_ms:.1f} |")
-    print(f"flare / frame = {flare_ms / frame_ms:.1%}")
-    print(f"flux relative error per channel: {np.array2string((f_out - f_in) / f_in, precision=2)}")
-    print(f"bright pixels (luminance > {flare.threshold}): {int((np.asarray(frame) @ [0.2126, 0.7152, 0.0722] > flare.threshold).sum())}")
+    print(f"{args.scene} {args.size}x{args.size}, integrator {p.settings.integrator}; "
+          f"frame first call (compile + run) {t_frame_compile:.2f} s")
+    calls = {"frame": lambda: render(p.scene, p.camera).block_until_ready()}
+    errors = {}
+    for d in args.downsample:
+        flare = Flare(downsample=d)
+        t0 = time.perf_counter()
+        flare_kernels(flare, -(-args.size // d), -(-args.size // d))
+        t_kernels = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = lens_flare(frame, flare).block_until_ready()
+        print(f"flare downsample={d}: kernels (NumPy, cached) {t_kernels:.2f} s, "
+              f"first call (compile + run) {time.perf_counter() - t0:.2f} s")
+        f_in = np.asarray(frame, np.float64).sum((0, 1))
+        errors[d] = (np.asarray(out, np.float64).sum((0, 1)) - f_in) / f_in
+        calls[f"flare downsample={d}"] = lambda flare=flare: lens_flare(frame, flare).block_until_ready()
+    cpu = {}
+    samples = time_in_turns(calls, repeats=args.repeats, rounds=args.rounds, cpu=cpu)
+    frame_ms = median_ms(samples["frame"])
+    frame_cpu = float(np.median(cpu["frame"])) * 1e3
+    print("| pass | median ms | / frame | CPU ms per call | / frame (CPU) | flux error per channel |")
+    print("|---|---|---|---|---|---|")
+    for name in calls:
+        ms, c = median_ms(samples[name]), float(np.median(cpu[name])) * 1e3
+        err = "" if name == "frame" else np.array2string(errors[int(name.rsplit("=", 1)[1])], precision=1)
+        print(f"| {name} | {ms:.1f} | {ms / frame_ms:.1%} | {c:.1f} | {c / frame_cpu:.1%} | {err} |")
+    print(f"bright pixels (luminance > 1): {int((np.asarray(frame) @ [0.2126, 0.7152, 0.0722] > 1).sum())}")
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
 
 
