@@ -81,20 +81,20 @@ def test_bad_bindings_name_the_field():
 
 def test_textured_albedo_renders_and_gradients_reach_the_texels():
     """fig02 is flat shading: a pixel is its hit's albedo, so a texture on the floor shows exactly its lookups."""
-    p = jaxrt.get_preset("fig02", 24, 24)
+    p = jaxrt.get_preset("fig02", 16, 16)
     base = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
     floor_colour = np.asarray(p.scene.materials.albedo[0])
-    flat = T.with_textures(p.scene, {(0, "albedo"): T.image_texture(np.broadcast_to(floor_colour, (3, 5, 3)))})
-    # a constant texture equal to the albedo: the same image (bilinear weights sum to 1 up to float32 rounding)
-    np.testing.assert_allclose(np.asarray(jaxrt.render(flat, p.camera, p.settings)), base, atol=1e-6)
-
     tex = T.image_texture(np.random.default_rng(0).uniform(0.1, 0.9, (4, 6, 3)))
     render = jax.jit(lambda texels: jaxrt.render(
         T.with_textures(p.scene, {(0, "albedo"): T.ImageTexture(texels, tex.uv_scale, "repeat")}),
         p.camera, p.settings))
+    # a constant texture equal to the albedo: the same image (bilinear weights sum to 1 up to float32 rounding)
+    flat = render(jnp.broadcast_to(jnp.asarray(floor_colour), (4, 6, 3)))
+    np.testing.assert_allclose(np.asarray(flat), base, atol=1e-6)
+
     image = np.asarray(render(tex.texels))
     floor = np.any(image != base, axis=-1)
-    assert 20 < floor.sum() < 24 * 24 // 2  # the floor changed colour, and only the floor
+    assert 10 < floor.sum() < 16 * 16 // 2  # the floor changed colour, and only the floor
     grad = jax.grad(lambda t: render(t).sum())(tex.texels)
     # each floor pixel's channel is a convex blend of texels: d(sum)/d(texels) sums to one per floor pixel and channel
     assert float(grad.sum()) == pytest.approx(3 * floor.sum(), rel=1e-5)
