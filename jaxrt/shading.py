@@ -75,7 +75,10 @@ class Surface(NamedTuple):
     primitive (0 on a miss) and ``table`` the :func:`hit_table` its
     parameters are read from (:meth:`column`, :meth:`param`); ``uv`` the
     hit's texture coordinates and ``textures`` the scene's
-    :class:`jaxrt.textures.Textures` (both ``None`` in a scene without textures).
+    :class:`jaxrt.textures.Textures` (both ``None`` in a scene without textures);
+    ``shading_normal`` the normal-mapped shading normal (``None`` without
+    normal maps; :attr:`shading` reads either). ``normal`` stays geometric:
+    it offsets secondary rays and gates light from below the surface.
     """
 
     point: V3
@@ -89,6 +92,13 @@ class Surface(NamedTuple):
     table: Array
     uv: tuple | None = None
     textures: object | None = None
+    shading_normal: V3 | None = None
+
+    @property
+    def shading(self) -> V3:
+        """The unit shading normal facing the incoming ray: the normal-mapped one
+        (:func:`jaxrt.textures.shading_normal`) where the scene has normal maps, else ``normal``."""
+        return self.normal if self.shading_normal is None else self.shading_normal
 
     def column(self, k: int) -> Array:
         """Column ``k`` of the hit table for each ray's primitive, ``(N,)``.
@@ -136,13 +146,19 @@ def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
         n2 = dot(normal, normal)  # = 1 up to rounding on a hit; a miss may sit at a centre
         normal = normal * jnp.where(n2 > 0, jax.lax.rsqrt(n2), 0.0)
     # (Triangles.normal is unit already.)
+    facing = face_forward(normal, d)
     if scene.textures is not None:
-        from .textures import surface_uv
+        from .textures import has_normal_maps, shading_normal, surface_uv
 
-        srf = srf._replace(uv=surface_uv(scene, point, normal, prim), textures=scene.textures)
+        uv = surface_uv(scene, point, normal, prim)
+        srf = srf._replace(uv=uv, textures=scene.textures)
+        if has_normal_maps(scene):
+            material = jnp.where(found, srf.column(MATERIAL).astype(jnp.int32), 0)
+            srf = srf._replace(shading_normal=shading_normal(
+                scene.textures, scene, point, normal, facing, d, prim, material, uv))
     return srf._replace(
         point=point,
-        normal=face_forward(normal, d),
+        normal=facing,
         geometric_normal=normal,
         material=jnp.where(found, srf.column(MATERIAL).astype(jnp.int32), 0),
         extent=jnp.where(found, srf.column(EXTENT), 0.0),
@@ -187,7 +203,9 @@ def point_light_factor(scene, srf: Surface, intersector=None, viewer=None) -> Ar
     (:func:`jaxrt.accel.culling.shadow_keep`).
     """
     light = V3.of(scene.light.position)
-    g = irradiance_factor(light - srf.point, srf.normal)
+    g = irradiance_factor(light - srf.point, srf.shading)
+    if srf.shading_normal is not None:  # no light from below the geometric surface, whatever the shading normal
+        g = jnp.where(dot(light - srf.point, srf.normal) > 0, g, 0.0)
     if intersector is None:
         return g
     with jax.named_scope("shadow_rays"):

@@ -154,8 +154,15 @@ def with_textures(scene, bindings: dict):
         where = f"texture ({row!r}, {name!r})"
         if not isinstance(row, (int, np.integer)) or not (0 <= int(row) < scene.materials.count):
             raise SceneError(f"{where}: material row must be 0..{scene.materials.count - 1}")
+        if name == NORMAL:
+            if not isinstance(tex, (ImageTexture, GerstnerWaves)) or tex.channels != 3:
+                raise SceneError(f"{where}: a normal map is a 3-channel ImageTexture (load_texture(..., "
+                                 "colour=False)) or GerstnerWaves")
+            maps.append(tex)
+            keys.append((int(row), name))
+            continue
         if name not in cols:
-            raise SceneError(f"{where}: unknown parameter; use one of {', '.join(cols)}")
+            raise SceneError(f"{where}: unknown parameter; use one of {', '.join(cols)}, {NORMAL}")
         if not isinstance(tex, (ImageTexture, Checkerboard)):
             raise SceneError(f"{where}: expected an ImageTexture or Checkerboard (image_texture, load_texture, "
                              "checkerboard)")
@@ -252,7 +259,7 @@ def textured(textures: Textures, name: str, material: Array, uv, value):
     """``value`` (an ``(N,)`` array or a :class:`V3`) with the textures bound to parameter ``name`` applied:
     each bound row's hits take the texture's value at ``uv``."""
     for (row, param), tex in zip(textures.bindings, textures.maps):
-        if param != name:
+        if param != name or name == NORMAL:
             continue
         looked = evaluate(tex, *uv)
         on = material == row
@@ -263,3 +270,206 @@ def textured(textures: Textures, name: str, material: Array, uv, value):
     return value
 
 
+
+
+# ---------------------------------------------------------------------------------------------
+# Normal maps: tangent-space normals from images and from Gerstner waves
+
+#: The pseudo-parameter a normal map binds to: ``with_textures(scene, {(row, NORMAL): ...})``.
+NORMAL = "normal"
+#: Gravity (m / s^2) of the deep-water dispersion ``omega^2 = g k`` of the waves.
+GRAVITY = 9.81
+#: Elevation (sine) the bent reflection keeps above the geometric surface, and at most half the view's.
+BEND_ELEVATION = 0.02
+
+
+@pytree_dataclass
+class GerstnerWaves:
+    """A sum of Gerstner (trochoidal) waves over the UV plane, as a tangent-space normal map.
+
+    ``directions (K, 2)`` unit travel directions in UV, ``wavelengths (K,)``
+    (UV units, metres for the planar UVs of a world-unit scene), ``amplitudes
+    (K,)``, ``steepness (K,)`` in [0, 1] (0 a sine wave, 1 sharp crests),
+    ``phases (K,)``, and ``time`` (s). Wave ``i`` has ``k = 2 pi / L``,
+    ``omega = sqrt(g k)`` (deep water) and phase ``theta = k D.x - omega t +
+    phi``; the surface's normal (Tessendorf 2001, GPU Gems 1 ch. 1) is
+    ``(-sum D_x k A cos theta, -sum D_y k A cos theta, 1 - sum Q k A sin theta)``.
+    """
+
+    directions: Array
+    wavelengths: Array
+    amplitudes: Array
+    steepness: Array
+    phases: Array
+    time: Array
+
+    @property
+    def channels(self) -> int:
+        """3: a normal."""
+        return 3
+
+
+def gerstner_waves(directions, wavelengths, amplitudes, steepness=None, phases=None, time=0.0) -> GerstnerWaves:
+    """A validated :class:`GerstnerWaves` (directions normalised; ``steepness`` 0.5 and ``phases`` 0 by default)."""
+    d = np.asarray(directions, np.float64).reshape(-1, 2)
+    k = len(d)
+    norm = np.linalg.norm(d, axis=1)
+    if k == 0 or np.any(~np.isfinite(norm)) or np.any(norm == 0):
+        raise SceneError("waves: directions must be non-zero finite 2-vectors, one per wave")
+    lam = np.broadcast_to(np.asarray(wavelengths, np.float64), (k,))
+    amp = np.broadcast_to(np.asarray(amplitudes, np.float64), (k,))
+    q = np.broadcast_to(np.asarray(0.5 if steepness is None else steepness, np.float64), (k,))
+    ph = np.broadcast_to(np.asarray(0.0 if phases is None else phases, np.float64), (k,))
+    if np.any(~(lam > 0)) or np.any(~np.isfinite(lam)):
+        raise SceneError("waves: wavelengths must be positive and finite")
+    if np.any(~(amp >= 0)) or np.any(~np.isfinite(amp)):
+        raise SceneError("waves: amplitudes must be non-negative and finite")
+    if np.any(~((q >= 0) & (q <= 1))):
+        raise SceneError("waves: steepness must be in [0, 1]")
+    f32 = lambda a: jnp.asarray(np.asarray(a, np.float32))  # noqa: E731
+    return GerstnerWaves(f32(d / norm[:, None]), f32(lam), f32(amp), f32(q), f32(ph), jnp.float32(time))
+
+
+def wave_normal(waves: GerstnerWaves, u: Array, v: Array) -> tuple[Array, Array, Array]:
+    """The tangent-space normal ``(a, b, c)`` (unnormalised) of ``waves`` at ``(u, v)`` ``(N,)``."""
+    a = b = jnp.zeros_like(u)
+    c = jnp.ones_like(u)
+    for i in range(waves.wavelengths.shape[0]):  # K is static and small: unrolled
+        k = 2 * jnp.pi / waves.wavelengths[i]
+        omega = jnp.sqrt(GRAVITY * k)
+        dx, dy = waves.directions[i, 0], waves.directions[i, 1]
+        theta = k * (dx * u + dy * v) - omega * waves.time + waves.phases[i]
+        ka = k * waves.amplitudes[i]
+        cos_t, sin_t = jnp.cos(theta), jnp.sin(theta)
+        a = a - dx * ka * cos_t
+        b = b - dy * ka * cos_t
+        c = c - waves.steepness[i] * ka * sin_t
+    return a, b, c
+
+
+def tangent_frame(scene, point: V3, normal: V3, prim: Array) -> tuple[V3, V3]:
+    """Unit tangent ``T`` (along ``dp/du``) and bitangent ``B`` (along ``dp/dv``), both orthogonal to the
+    outward unit ``normal``, ``B = +-(n x T)`` with the UV map's handedness."""
+    n_tri = scene.triangles.count
+    zero, one = jnp.zeros_like(point.x), jnp.ones_like(point.x)
+    t_raw = V3(one, zero, zero)
+    b_raw = V3(zero, -one, zero)
+    if n_tri:
+        tri = scene.triangles
+        t = jnp.clip(prim, 0, n_tri - 1)
+        if tri.uvs is not None:
+            corner = [jnp.take(tri.faces[:, k], t) for k in range(3)]
+            p = [V3(*(jnp.take(tri.points[:, a], c) for a in range(3))) for c in corner]
+            uv = [[jnp.take(tri.uvs[:, k], c) for k in range(2)] for c in corner]
+            e1, e2 = p[1] - p[0], p[2] - p[0]
+            du1, dv1 = uv[1][0] - uv[0][0], uv[1][1] - uv[0][1]
+            du2, dv2 = uv[2][0] - uv[0][0], uv[2][1] - uv[0][1]
+            t_raw = e1 * dv2 - e2 * dv1  # dp/du times det (the sign of det fixes the handedness below)
+            b_raw = e2 * du1 - e1 * du2
+            det = du1 * dv2 - du2 * dv1
+            sign = jnp.where(det < 0, -1.0, 1.0)
+            t_raw, b_raw = t_raw * sign, b_raw * sign
+        else:  # planar UVs (surface_uv): x-major (z, -y), y-major (x, z), z-major (x, -y)
+            ax, ay, az = jnp.abs(normal.x), jnp.abs(normal.y), jnp.abs(normal.z)
+            x_major = (ax >= ay) & (ax >= az)
+            y_major = ~x_major & (ay >= az)
+            t_raw = V3(jnp.where(x_major, 0.0, 1.0), zero, jnp.where(x_major, 1.0, 0.0))
+            b_raw = V3(zero, jnp.where(y_major, 0.0, -1.0), jnp.where(y_major, 1.0, 0.0))
+    if scene.has_spheres:
+        sph = scene.spheres
+        s = jnp.clip(prim - n_tri, 0, sph.count - 1)
+        centre = V3(*(jnp.take(sph.center[:, a], s) for a in range(3)))
+        w = point - centre
+        is_sphere = prim >= n_tri
+        t_raw = V3(*(jnp.where(is_sphere, a, b) for a, b in zip(V3(-w.z, zero, w.x), t_raw)))
+        b_raw = V3(*(jnp.where(is_sphere, a, b) for a, b in zip(V3(zero, -one, zero), b_raw)))
+    # Gram-Schmidt against the normal; a degenerate tangent (a pole) falls back to any perpendicular
+    t_perp = t_raw - normal * dot(t_raw, normal)
+    alt = V3(*(jnp.where(jnp.abs(normal.z) > 0.9, a, b) for a, b in zip(V3(one, zero, zero), V3(zero, zero, one))))
+    alt = alt - normal * dot(alt, normal)
+    good = dot(t_perp, t_perp) > 1e-12
+    t_perp = V3(*(jnp.where(good, a, b) for a, b in zip(t_perp, alt)))
+    tangent = t_perp * jax.lax.rsqrt(jnp.maximum(dot(t_perp, t_perp), 1e-30))
+    cross = V3(normal.y * tangent.z - normal.z * tangent.y, normal.z * tangent.x - normal.x * tangent.z,
+               normal.x * tangent.y - normal.y * tangent.x)
+    bitangent = cross * jnp.where(dot(cross, b_raw) < 0, -1.0, 1.0)
+    return tangent, bitangent
+
+
+def bend_normal(d: V3, geometric: V3, shading: V3) -> V3:
+    """The shading normal actually used: ``shading`` unless the view's mirror direction about it
+    would go below the geometric surface, then bent just enough to keep it above.
+
+    ``d`` the unit incoming direction, ``geometric`` and ``shading`` unit
+    normals facing the incoming ray. The rule (Keller et al. 2017, the Iray
+    paper: "bend the shading normal such that the reflected view direction
+    lies just above the surface"): with ``r = reflect(d, n_s)`` and
+    ``e = r . n_g``, if ``e`` is below ``h = min(BEND_ELEVATION, cos_o / 2)``
+    (``cos_o = -d . n_g``), ``r`` is replaced by the direction of ``r``'s
+    tangential part raised to elevation ``h``, and the normal by the half
+    vector of the view and that direction. So the returned normal faces the
+    viewer, its mirror direction stays above the surface (no reflection
+    leaks into the surface, no grazing pixel turns black), and where the
+    rule does not fire (a flat normal map: ``e = cos_o > h``) ``shading``
+    is returned unchanged, bit for bit.
+    """
+    wo = -d
+    cos_o = jnp.maximum(dot(wo, geometric), 0.0)
+    r = d - shading * (2.0 * dot(d, shading))
+    e = dot(r, geometric)
+    h = jnp.minimum(BEND_ELEVATION, 0.5 * cos_o)
+    bad = e < h
+    tang = r - geometric * e
+    tang_wo = wo - geometric * cos_o  # fallback when r is along -n_g: the view's own tangential direction
+    t2 = dot(tang, tang)
+    use_wo = t2 < 1e-12
+    tang = V3(*(jnp.where(use_wo, a, b) for a, b in zip(tang_wo, tang)))
+    t2 = jnp.maximum(dot(tang, tang), 1e-30)
+    r_new = tang * (jnp.sqrt(1.0 - h * h) * jax.lax.rsqrt(t2)) + geometric * h
+    half = wo + r_new
+    half = half * jax.lax.rsqrt(jnp.maximum(dot(half, half), 1e-30))
+    return V3(*(jnp.where(bad, a, b) for a, b in zip(half, shading)))
+
+
+def shading_normal(textures: Textures, scene, point: V3, normal: V3, facing: V3, d: V3, prim, material, uv) -> V3:
+    """The bent (:func:`bend_normal`) normal-mapped shading normal facing the ray, or ``facing`` where
+    no normal map is bound. ``normal`` is the outward geometric normal, ``facing`` the same turned to the ray."""
+    tangent, bitangent = tangent_frame(scene, point, normal, prim)
+    flip = jnp.where(dot(facing, normal) < 0, -1.0, 1.0)  # seen from behind: the bump is mirrored too
+    out = facing
+    for (row, name), tex in zip(textures.bindings, textures.maps):
+        if name != NORMAL:
+            continue
+        if isinstance(tex, GerstnerWaves):
+            a, b, c = wave_normal(tex, *uv)
+        else:
+            a, b, c = (2.0 * x - 1.0 for x in evaluate(tex, *uv))  # [0, 1] data -> [-1, 1]
+        c = jnp.maximum(c, 1e-3)  # a tangent-space normal points out of the surface
+        n_s = tangent * a + bitangent * b + normal * c
+        n_s = n_s * (flip * jax.lax.rsqrt(dot(n_s, n_s)))
+        bent = bend_normal(d, facing, n_s)
+        on = material == row
+        out = V3(*(jnp.where(on, x, y) for x, y in zip(bent, out)))
+    return out
+
+
+def has_normal_maps(scene) -> bool:
+    """Whether the scene binds any normal map (static)."""
+    return scene.textures is not None and any(name == NORMAL for _, name in scene.textures.bindings)
+
+
+def refraction_below(refraction, facing: V3):
+    """``refraction`` (:class:`jaxrt.optics.Refraction` about a shading normal) with a transmitted direction that
+    would leave on the viewer's side of the geometric surface (``facing``, toward the viewer), or along it,
+    lowered to elevation ``-BEND_ELEVATION`` below it (a flat normal map never triggers this: its
+    transmitted rays are below already); total internal reflection keeps its mirror direction (above,
+    by :func:`bend_normal`)."""
+    t = refraction.direction
+    e = dot(t, facing)
+    h = BEND_ELEVATION
+    tang = t - facing * e
+    t2 = dot(tang, tang)
+    lowered = tang * (jnp.sqrt(1.0 - h * h) * jax.lax.rsqrt(jnp.maximum(t2, 1e-30))) - facing * h
+    lowered = V3(*(jnp.where(t2 > 1e-12, a, -b) for a, b in zip(lowered, facing)))
+    fix = ~refraction.tir & (e >= 0)
+    return refraction._replace(direction=V3(*(jnp.where(fix, a, b) for a, b in zip(lowered, t))))

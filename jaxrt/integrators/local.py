@@ -18,7 +18,7 @@ from .._types import Array
 from ..materials import Interaction, Lobes
 from ..materials.diffuse import diffuse_colour
 from ..shading import Surface, direct_light
-from ..vec import V3, where
+from ..vec import V3, dot, where
 
 
 def kind_mask(scene, srf: Surface, kind: str) -> Array:
@@ -46,7 +46,13 @@ def interaction(scene, srf: Surface, d: V3, model: str) -> Interaction:
     refraction = None
     if refracts(scene):
         with jax.named_scope("refraction"):
-            refraction = optics.refraction(d, srf.geometric_normal, srf.param("ior"))
+            if srf.shading_normal is None:
+                refraction = optics.refraction(d, srf.geometric_normal, srf.param("ior"))
+            else:  # normal-mapped: refract about the shading normal turned outward, kept below the surface
+                from ..textures import refraction_below
+
+                outward = srf.shading * jnp.where(dot(srf.normal, srf.geometric_normal) < 0, -1.0, 1.0)
+                refraction = refraction_below(optics.refraction(d, outward, srf.param("ior")), srf.normal)
     return Interaction(srf, d, model, refraction, scene)
 
 

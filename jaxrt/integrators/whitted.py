@@ -101,14 +101,14 @@ def shade(scene, o, d: V3, weight, inside, alive, stream, depth, ctx: Context):
 
     # Reflected child (eq. 7 about the facing normal).
     refl_w = w * (0.0 if lob.reflect is None else lob.reflect)
-    refl_dir = optics.reflect(d, srf.normal)
+    refl_dir = optics.reflect(d, srf.shading)  # the shading normal keeps it above the surface (textures.bend_normal)
     refl_org = spawn(srf.point, srf.normal, srf.t, +1, srf.extent)
     if it.refraction is None:  # static: no refraction code at all
         zero = jnp.zeros_like(w)
         return contribution, Child(refl_org, refl_dir, refl_w, inside), Child(refl_org, refl_dir, zero, inside)
     with jax.named_scope("refraction"):
         r = it.refraction
-        refr_org = spawn(srf.point, r.normal, srf.t, -1, srf.extent)
+        refr_org = spawn(srf.point, srf.normal, srf.t, -1, srf.extent)  # geometric: r.normal may be normal-mapped
         refr_w = w * (0.0 if lob.refract is None else lob.refract)
         glass = jnp.zeros_like(srf.hit)
         for kind in dict.fromkeys(scene.materials.kinds):
