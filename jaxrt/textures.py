@@ -279,7 +279,7 @@ def textured(textures: Textures, name: str, material: Array, uv, value):
 NORMAL = "normal"
 #: Gravity (m / s^2) of the deep-water dispersion ``omega^2 = g k`` of the waves.
 GRAVITY = 9.81
-#: Elevation (sine) the bent reflection keeps above the geometric surface, and at most half the view's.
+#: Elevation (sine) a bent mirror direction is raised to above the geometric surface (bend_normal).
 BEND_ELEVATION = 0.02
 
 
@@ -398,27 +398,30 @@ def tangent_frame(scene, point: V3, normal: V3, prim: Array) -> tuple[V3, V3]:
 
 def bend_normal(d: V3, geometric: V3, shading: V3) -> V3:
     """The shading normal actually used: ``shading`` unless the view's mirror direction about it
-    would go below the geometric surface, then bent just enough to keep it above.
+    would go below the geometric surface, then bent so that it stays above.
 
     ``d`` the unit incoming direction, ``geometric`` and ``shading`` unit
-    normals facing the incoming ray. The rule (Keller et al. 2017, the Iray
-    paper: "bend the shading normal such that the reflected view direction
-    lies just above the surface"): with ``r = reflect(d, n_s)`` and
-    ``e = r . n_g``, if ``e`` is below ``h = min(BEND_ELEVATION, cos_o / 2)``
-    (``cos_o = -d . n_g``), ``r`` is replaced by the direction of ``r``'s
-    tangential part raised to elevation ``h``, and the normal by the half
-    vector of the view and that direction. So the returned normal faces the
-    viewer, its mirror direction stays above the surface (no reflection
-    leaks into the surface, no grazing pixel turns black), and where the
-    rule does not fire (a flat normal map: ``e = cos_o > h``) ``shading``
-    is returned unchanged, bit for bit.
+    normals facing the incoming ray. The rule (after Keller et al. 2017, the
+    Iray paper: "bend the shading normal such that the reflected view
+    direction lies just above the surface"): with ``r = reflect(d, n_s)``,
+    ``e = r . n_g`` and ``cos_o = -d . n_g``, if ``e < min(BEND_ELEVATION,
+    cos_o) / 2``, ``r`` is replaced by the direction of ``r``'s tangential
+    part raised to elevation ``BEND_ELEVATION`` (sine), and the normal by the
+    half vector of the view and that direction. So the returned normal faces
+    the viewer (``n . wo >= ~BEND_ELEVATION^2 / 2`` before rounding), its
+    mirror direction stays above the surface (no reflection leaks into the
+    surface, no grazing pixel turns black), and a flat normal map
+    (``e = cos_o``) never fires the rule: ``shading`` is returned bit for bit.
+    The fixed target elevation keeps the half vector well conditioned at
+    grazing views (a target that shrank with ``cos_o`` would cancel in
+    float32).
     """
     wo = -d
     cos_o = jnp.maximum(dot(wo, geometric), 0.0)
     r = d - shading * (2.0 * dot(d, shading))
     e = dot(r, geometric)
-    h = jnp.minimum(BEND_ELEVATION, 0.5 * cos_o)
-    bad = e < h
+    bad = e < 0.5 * jnp.minimum(BEND_ELEVATION, cos_o)
+    h = BEND_ELEVATION
     tang = r - geometric * e
     tang_wo = wo - geometric * cos_o  # fallback when r is along -n_g: the view's own tangential direction
     t2 = dot(tang, tang)
@@ -447,6 +450,9 @@ def shading_normal(textures: Textures, scene, point: V3, normal: V3, facing: V3,
         c = jnp.maximum(c, 1e-3)  # a tangent-space normal points out of the surface
         n_s = tangent * a + bitangent * b + normal * c
         n_s = n_s * (flip * jax.lax.rsqrt(dot(n_s, n_s)))
+        # an unperturbed texel, (0, 0, c), is the geometric normal itself, bit for bit (no renormalising)
+        level = (a == 0) & (b == 0)
+        n_s = V3(*(jnp.where(level, f, x) for f, x in zip(facing, n_s)))
         bent = bend_normal(d, facing, n_s)
         on = material == row
         out = V3(*(jnp.where(on, x, y) for x, y in zip(bent, out)))
