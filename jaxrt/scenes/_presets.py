@@ -402,6 +402,58 @@ def _fig39(c):
     return final_scene(16, 16, True), c, FINAL.replace(aa="jittered:16")
 
 
+#: The pool's water level (``+y`` points down: the floor is at 1, the ceiling at -1).
+WATER_LEVEL = 0.45
+#: Water: the report's glass kind with water's index of refraction.
+WATER = make_material("glass", (1.0, 1.0, 1.0), ior=1.33)
+
+
+def pool_waves(time: float = 0.0):
+    """The pool's waves (:func:`jaxrt.textures.gerstner_waves`): three wind waves and a long swell, in
+    world units (the box is 2 wide), at ``time`` seconds."""
+    from ..textures import gerstner_waves
+
+    return gerstner_waves(
+        directions=[(1.0, 0.35), (-0.4, 1.0), (0.8, -0.9), (0.2, 1.0)],
+        wavelengths=[0.41, 0.23, 0.13, 1.3],
+        amplitudes=[0.008, 0.004, 0.0016, 0.03],
+        steepness=[0.6, 0.5, 0.4, 0.2],
+        phases=[0.0, 1.3, 2.1, 0.7],
+        time=time,
+    )
+
+
+def water_scene(time: float = 0.0) -> Scene:
+    """The course box as a pool: a flat water surface (IOR 1.33) across the box at :data:`WATER_LEVEL`,
+    its shading normal perturbed by :func:`pool_waves` at ``time`` (a normal map; the geometry stays flat)."""
+    from ..meshes import Mesh
+    from ..textures import NORMAL, with_textures
+
+    y = WATER_LEVEL
+    corners = np.array([(-1.0, y, -1.0), (1.0, y, -1.0), (1.0, y, 1.0), (-1.0, y, 1.0)])
+    # wound so the outward normal (the air side, toward the camera and the light) is -y
+    surface = Mesh(vertices=corners, faces=np.array([(0, 2, 1), (0, 3, 2)]), name="water surface")
+    scene = cornell_scene(meshes=[(surface, WATER)])
+    return with_textures(scene, {(scene.materials.count - 1, NORMAL): pool_waves(time)})
+
+
+def at_time(scene: Scene, time) -> Scene:
+    """``scene`` with every wave normal map at ``time`` (s; traced, so frames over time share one program)."""
+    from ..textures import GerstnerWaves, Textures
+
+    tex = scene.textures
+    if tex is None or not any(isinstance(m, GerstnerWaves) for m in tex.maps):
+        raise SceneError("time: the scene has no waves to move; use a scene with water (e.g. 'water')")
+    maps = tuple(m.__class__(**{**m.__dict__, "time": jnp.asarray(time, jnp.float32)})
+                 if isinstance(m, GerstnerWaves) else m for m in tex.maps)
+    return scene.replace(textures=Textures(maps, tex.bindings))
+
+
+@_figure("water", "beyond the report: the course box as a pool, water (IOR 1.33) with Gerstner waves as a normal map")
+def _water(c):
+    return water_scene(), c, SPECULAR
+
+
 PRESETS: dict[str, str] = {name: desc for name, (desc, _, _) in _FIGURES.items()}
 """Preset name -> one-line description, in the report's order (``jaxrt scenes`` lists them;
 :func:`get_preset` builds one)."""
