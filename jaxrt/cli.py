@@ -195,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add a lens flare to the linear frame (starburst of the aperture, halo, ghosts; "
                         "light moved, none added): e.g. --flare, --flare blades=5,threshold=2,strength=0.2 "
                         "(keys: jaxrt.flare.Flare; docs/flare-and-water.md)")
+    r.add_argument("--time-sweep", type=_positive_int("--time-sweep"), default=None, metavar="N",
+                   help="render N frames of a scene with waves (e.g. --scene water) over "
+                        f"{TIME_SWEEP_SECONDS:g} s of its time, in vmapped batches: numbered files, or one animated .gif")
     r.add_argument("--frames", type=_positive_int("--frames"), default=None,
                    help="render a fly-through of N frames (the camera moves as in figs 3-6): "
                         "numbered files, or one animated .gif")
@@ -214,6 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The span of time ``--time-sweep`` covers (seconds of the waves' time).
+TIME_SWEEP_SECONDS = 2.0
 #: ``render_tiles``' default tile size (``--tile-size``).
 DEFAULT_TILE = 1 << 18
 #: ``--exposure`` bound in stops: 2**64 is beyond any HDR image's range.
@@ -311,14 +316,20 @@ def _check_before_work(args) -> None:
 
     _check_distributed_flags(args)
 
-    animation = bool(args.frames) and args.out.lower().endswith(".gif")
+    if args.time_sweep and args.frames:
+        raise _UsageError("--time-sweep: a sweep over time keeps the camera still; drop --frames or --time-sweep")
+    if args.time_sweep and distributed_requested(args):
+        raise _UsageError("--time-sweep: renders in one process; drop the distributed flags")
+    n_frames = args.frames or args.time_sweep
+    animation = bool(n_frames) and args.out.lower().endswith(".gif")
     fmt = ".gif" if animation else io.image_format(args.out)  # fail before any work
-    if args.frames:
+    if n_frames:
+        flag = "--frames" if args.frames else "--time-sweep"
         if args.devices:
-            raise _UsageError("--devices: --frames renders its frames in vmapped batches on one device; "
+            raise _UsageError(f"--devices: {flag} renders its frames in vmapped batches on one device; "
                               "drop --devices, or render single frames with --devices")
         if args.aov:
-            raise _UsageError("--aov: auxiliary outputs are written for single frames; drop --aov or --frames")
+            raise _UsageError(f"--aov: auxiliary outputs are written for single frames; drop --aov or {flag}")
     if args.devices and args.devices > host_device_limit():
         cores = os.cpu_count() or 1
         raise _UsageError(
@@ -335,15 +346,16 @@ def _check_before_work(args) -> None:
         for target in output_targets(args):
             io.check_writable(target)
     channels = sum(1 if n == "depth" else 3 for n in args.aov or ())
-    check_fits(args.width, args.height, fmt=fmt, frames=args.frames or 1, channels=channels)
+    check_fits(args.width, args.height, fmt=fmt, frames=n_frames or 1, channels=channels)
 
 
 def output_targets(args) -> list:
     """Every file the render will write."""
     from . import io
 
-    animation = bool(args.frames) and args.out.lower().endswith(".gif")
-    targets = [args.out] if not args.frames or animation else io.frame_paths(args.out, args.frames)
+    n_frames = args.frames or args.time_sweep
+    animation = bool(n_frames) and args.out.lower().endswith(".gif")
+    targets = [args.out] if not n_frames or animation else io.frame_paths(args.out, n_frames)
     if args.aov and io.image_format(args.out) != ".exr":
         targets += list(aov_paths(args.out, args.aov).values())
     return targets
@@ -481,6 +493,8 @@ def _render(args) -> int:
         return _render_distributed(args, preset, settings, cluster)
     if args.frames:
         return _render_frames(args, preset, settings)
+    if args.time_sweep:
+        return _render_time_sweep(args, preset, settings)
     devices = None
     if args.devices:
         devices = jax.devices()[: args.devices]
@@ -695,6 +709,43 @@ def _render_frames(args, preset, settings) -> int:
         written = [io.save_image(p, f, exposure=args.exposure) for p, f in zip(paths, frames)]
     print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} in {seconds:.2f} s -> "
           f"{written[0]}{' ...' if len(written) > 1 else ''}", file=sys.stderr)
+    return 0
+
+
+def _render_time_sweep(args, preset, settings) -> int:
+    """``--time-sweep``: the scene's waves at N times over ``TIME_SWEEP_SECONDS``, in vmapped batches."""
+    import numpy as np
+    from tqdm.auto import tqdm
+
+    from . import io
+    from ._memory import FRAME_BATCH_PIXELS
+    from .parallel import render_times
+    from .scene import SceneError
+    from .scenes import at_time
+
+    try:
+        at_time(preset.scene, 0.0)
+    except SceneError as e:
+        raise _UsageError(f"--time-sweep: scene {preset.name!r}: {str(e).removeprefix('time: ')}") from None
+    times = np.arange(args.time_sweep) * (TIME_SWEEP_SECONDS / args.time_sweep)
+    batch = max(1, min(len(times), FRAME_BATCH_PIXELS // (args.width * args.height)))
+    frames = []
+    start = time.perf_counter()
+    with tqdm(total=len(times), unit="frame", disable=args.no_progress, desc="time sweep") as bar:
+        for k in range(0, len(times), batch):
+            group = list(times[k : k + batch])
+            group += [group[-1]] * (batch - len(group))  # one static batch size: one executable
+            out = np.asarray(render_times(preset.scene, preset.camera, settings, group, args.seed))
+            frames.extend(with_flare(args, f) for f in out[: len(times) - k])
+            bar.update(min(batch, len(times) - k))
+    seconds = time.perf_counter() - start
+    if args.out.lower().endswith(".gif"):
+        written = [io.save_animation(args.out, frames, exposure=args.exposure)]
+    else:
+        paths = io.frame_paths(args.out, len(frames))
+        written = [io.save_image(p, f, exposure=args.exposure) for p, f in zip(paths, frames)]
+    print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} over {TIME_SWEEP_SECONDS:g} s "
+          f"in {seconds:.2f} s -> {written[0]}{' ...' if len(written) > 1 else ''}", file=sys.stderr)
     return 0
 
 

@@ -118,6 +118,19 @@ def _render_batch(scene, cameras, settings, seed):
     return jax.vmap(lambda c: render_image(scene, c, settings, seed))(cameras)
 
 
+def render_times(scene: Scene, camera: Camera, settings: Settings, times, seed=0) -> jax.Array:
+    """Frames of a scene with waves at each of ``times`` (s): ``(T, H, W, 3)`` in one vmapped call
+    (:func:`jaxrt.scenes.at_time` sets the waves' time, a traced number, so every frame is one program)."""
+    return _render_times(scene, camera, settings, jnp.asarray(times, jnp.float32), seed)
+
+
+@jax.jit(static_argnames="settings")
+def _render_times(scene, camera, settings, times, seed):
+    from .scenes import at_time
+
+    return jax.vmap(lambda t: render_image(at_time(scene, t), camera, settings, seed))(times)
+
+
 def stack_cameras(cameras) -> Camera:
     """Stack cameras of one image size into a batched :class:`Camera`."""
     sizes = {(c.width, c.height) for c in cameras}
