@@ -110,6 +110,7 @@ nav:
       - cornell-box.md
       - report-notes.md
       - antialiasing.md
+      - flare-and-water.md
       - reliability.md
       - notebooks.md
   - Measurements:
