@@ -120,3 +120,24 @@ def test_tangent_frames_are_orthonormal_and_follow_the_planar_uvs():
     np.testing.assert_allclose(np.stack([np.asarray(c) for c in b])[:, 0], [0, -1, 0], atol=1e-7)
     np.testing.assert_allclose(np.stack([np.asarray(c) for c in t])[:, 1], [1, 0, 0], atol=1e-7)
     np.testing.assert_allclose(np.stack([np.asarray(c) for c in b])[:, 1], [0, 0, 1], atol=1e-7)
+
+
+def test_the_water_preset_is_a_pool_whose_waves_move_with_time():
+    from jaxrt.scene import SceneError
+    from jaxrt.scenes import at_time
+
+    p = jaxrt.get_preset("water", 8, 8)
+    row = p.scene.materials.count - 1
+    assert p.scene.materials.kinds[row] == "glass"
+    assert float(p.scene.materials.ior[row]) == np.float32(1.33)
+    water = np.asarray(p.scene.triangles.material) == row
+    np.testing.assert_allclose(np.asarray(p.scene.triangles.normal)[water], [[0, -1, 0]] * 2)  # air side up (-y)
+    assert p.scene.textures.bindings == ((row, T.NORMAL),)
+    later = at_time(p.scene, 1.5)
+    assert float(later.textures.maps[0].time) == 1.5 and float(p.scene.textures.maps[0].time) == 0.0
+    try:
+        at_time(jaxrt.get_preset("cornell", 8, 8).scene, 1.0)
+    except SceneError as e:
+        assert "no waves" in str(e)
+    else:
+        raise AssertionError("at_time accepted a scene without waves")
