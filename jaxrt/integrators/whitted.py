@@ -108,7 +108,9 @@ def shade(scene, o, d: V3, weight, inside, alive, stream, depth, ctx: Context):
         return contribution, Child(refl_org, refl_dir, refl_w, inside), Child(refl_org, refl_dir, zero, inside)
     with jax.named_scope("refraction"):
         r = it.refraction
-        refr_org = spawn(srf.point, srf.normal, srf.t, -1, srf.extent)  # geometric: r.normal may be normal-mapped
+        # offset along the geometric normal: with a normal map r.normal is the (bent) shading normal
+        offset_normal = r.normal if srf.shading_normal is None else srf.normal
+        refr_org = spawn(srf.point, offset_normal, srf.t, -1, srf.extent)
         refr_w = w * (0.0 if lob.refract is None else lob.refract)
         glass = jnp.zeros_like(srf.hit)
         for kind in dict.fromkeys(scene.materials.kinds):
