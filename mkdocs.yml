@@ -113,6 +113,7 @@ nav:
       - report-notes.md
       - antialiasing.md
       - gradients.md
+      - flare-and-water.md
       - reliability.md
       - notebooks.md
   - Measurements:

@@ -67,13 +67,19 @@ def hit_table(scene) -> Array:
 class Surface(NamedTuple):
     """Where a batch of rays landed; every leaf ``(N,)``, vectors as :class:`V3`.
 
-    ``point``; ``normal`` unit, facing the incoming ray; ``geometric_normal``
-    unit, as stored (outward for spheres); ``material`` row of the material
-    table (0 on a miss); ``hit`` bool; ``t`` (0 on a miss); ``extent`` the
-    largest coordinate magnitude of the hit primitive, which bounds the
-    float32 error of the intersection (see :func:`spawn`); ``prim`` the
-    primitive (0 on a miss) and ``table`` the :func:`hit_table` its
-    parameters are read from (:meth:`column`, :meth:`param`).
+    ``point``; ``normal`` unit, facing the incoming ray: the shading normal
+    (interpolated vertex normals on smooth meshes, normal-mapped where the scene
+    has normal maps, else the facet's) that materials and lights use;
+    ``geometric_normal`` unit, as stored (outward for spheres); ``material`` row
+    of the material table (0 on a miss); ``hit`` bool; ``t`` (0 on a miss);
+    ``extent`` the largest coordinate magnitude of the hit primitive, which
+    bounds the float32 error of the intersection (see :func:`spawn`); ``prim``
+    the primitive (0 on a miss) and ``table`` the :func:`hit_table` its
+    parameters are read from (:meth:`column`, :meth:`param`); ``facing`` the
+    facet's normal facing the ray where ``normal`` differs from it (secondary
+    rays leave along :attr:`spawn_normal`); ``uv`` the hit's texture
+    coordinates and ``textures`` the scene's :class:`jaxrt.textures.Textures`
+    (both ``None`` in a scene without textures).
     """
 
     point: V3
@@ -85,10 +91,15 @@ class Surface(NamedTuple):
     extent: Array
     prim: Array
     table: Array
-    #: ``None``, or (smooth shading, when the mesh has vertex normals) the unit
-    #: geometric normal facing the incoming ray, along which secondary rays leave:
-    #: an interpolated ``normal`` may graze the surface where the facet does not.
+    #: ``None``, or the unit geometric normal facing the incoming ray where ``normal`` is
+    #: a shading normal that differs from it (smooth meshes with vertex normals, normal
+    #: maps): secondary rays leave along it, and light from behind it is cut off, since
+    #: an interpolated or mapped ``normal`` may graze the surface where the facet does not.
     facing: "V3 | None" = None
+    #: The hit's texture coordinates ``(u, v)`` and the scene's :class:`jaxrt.textures.Textures`
+    #: (both ``None`` in a scene without textures).
+    uv: tuple | None = None
+    textures: object | None = None
 
     @property
     def spawn_normal(self) -> V3:
@@ -107,8 +118,14 @@ class Surface(NamedTuple):
         """Material parameter ``name`` of each ray's primitive: ``(N,)``, or a :class:`V3` for colours."""
         k, size = materials.column(name)
         if size == 1:
-            return self.column(FIRST_PARAM + k)
-        return V3(*(self.column(FIRST_PARAM + k + i) for i in range(3)))
+            value = self.column(FIRST_PARAM + k)
+        else:
+            value = V3(*(self.column(FIRST_PARAM + k + i) for i in range(3)))
+        if self.textures is not None:  # static: an untextured scene traces none of this
+            from .textures import textured
+
+            value = textured(self.textures, name, self.material, self.uv, value)
+        return value
 
 
 def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
@@ -139,6 +156,15 @@ def surface(scene, o, d: V3, hit, table: Array | None = None) -> Surface:
     shading, spawn_along = facing, None
     if scene.triangles.normals is not None:  # static: only meshes with vertex normals pay for this
         shading, spawn_along = smooth_normal(scene, prim, point, facing), facing
+    if scene.textures is not None:  # static: an untextured scene traces none of this
+        from .textures import has_normal_maps, shading_normal, surface_uv
+
+        uv = surface_uv(scene, point, normal, prim)
+        srf = srf._replace(uv=uv, textures=scene.textures)
+        if has_normal_maps(scene):
+            material = jnp.where(found, srf.column(MATERIAL).astype(jnp.int32), 0)
+            shading = shading_normal(scene.textures, scene, point, normal, facing, d, prim, material, uv)
+            spawn_along = facing
     return srf._replace(
         point=point,
         normal=shading,
@@ -224,7 +250,7 @@ def point_light_factor(scene, srf: Surface, intersector=None, viewer=None) -> Ar
     """
     light = V3.of(scene.light.position)
     g = irradiance_factor(light - srf.point, srf.normal)
-    if srf.facing is not None:  # smooth shading: no light from behind the facet itself
+    if srf.facing is not None:  # a shading normal: no light from behind the facet itself
         g = jnp.where(dot(light - srf.point, srf.facing) > 0, g, 0.0)
     if intersector is None:
         return g

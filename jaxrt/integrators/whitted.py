@@ -101,14 +101,16 @@ def shade(scene, o, d: V3, weight, inside, alive, stream, depth, ctx: Context):
 
     # Reflected child (eq. 7 about the facing normal).
     refl_w = w * (0.0 if lob.reflect is None else lob.reflect)
-    refl_dir = optics.reflect(d, srf.normal)
-    refl_org = spawn(srf.point, srf.normal, srf.t, +1, srf.extent)
+    refl_dir = optics.reflect(d, srf.normal)  # about the shading normal (textures.bend_normal keeps it above)
+    refl_org = spawn(srf.point, srf.spawn_normal, srf.t, +1, srf.extent)
     if it.refraction is None:  # static: no refraction code at all
         zero = jnp.zeros_like(w)
         return contribution, Child(refl_org, refl_dir, refl_w, inside), Child(refl_org, refl_dir, zero, inside)
     with jax.named_scope("refraction"):
         r = it.refraction
-        refr_org = spawn(srf.point, r.normal, srf.t, -1, srf.extent)
+        # offset along the geometric normal: with a normal map r.normal is the (bent) shading normal
+        offset_normal = r.normal if srf.facing is None else srf.facing
+        refr_org = spawn(srf.point, offset_normal, srf.t, -1, srf.extent)
         refr_w = w * (0.0 if lob.refract is None else lob.refract)
         glass = jnp.zeros_like(srf.hit)
         for kind in dict.fromkeys(scene.materials.kinds):
