@@ -134,3 +134,92 @@ def cosine_hemisphere(n, u1: Array, u2: Array):
     x, y = r * jnp.cos(phi), r * jnp.sin(phi)
     z = jnp.sqrt(jnp.maximum(1.0 - u1, 0.0))
     return s * x + t * y + n * z, z / jnp.pi
+
+
+# --------------------------------------------------------------------------
+# Samplers for Monte Carlo integrators: 2D points per (seed, pixel, sample, dimension)
+# --------------------------------------------------------------------------
+
+#: ``Settings.sampler`` names: independent hashed numbers, or Owen-scrambled Sobol points.
+SAMPLERS = ("independent", "sobol")
+#: Streams of :func:`sample_2d`'s independent numbers (distinct from the streams above).
+_STREAM_2D = 8
+
+
+def reverse_bits(x: Array) -> Array:
+    """The 32 bits of ``uint32`` ``x`` in reverse order (five swap steps)."""
+    x = x.astype(jnp.uint32)
+    x = ((x >> 1) & jnp.uint32(0x55555555)) | ((x & jnp.uint32(0x55555555)) << 1)
+    x = ((x >> 2) & jnp.uint32(0x33333333)) | ((x & jnp.uint32(0x33333333)) << 2)
+    x = ((x >> 4) & jnp.uint32(0x0F0F0F0F)) | ((x & jnp.uint32(0x0F0F0F0F)) << 4)
+    x = ((x >> 8) & jnp.uint32(0x00FF00FF)) | ((x & jnp.uint32(0x00FF00FF)) << 8)
+    return (x >> 16) | (x << 16)
+
+
+def _laine_karras(x: Array, seed: Array) -> Array:
+    """Burley's improved Laine-Karras hash: a permutation of bit-reversed ``x`` in which each
+    bit depends only on the bits below it (so, reversed back, a nested uniform scramble)."""
+    x = x + seed
+    x ^= x * jnp.uint32(0x6C50B47C)
+    x ^= x * jnp.uint32(0xB82F1E52)
+    x ^= x * jnp.uint32(0xC7AFE638)
+    x ^= x * jnp.uint32(0x8D22F6E6)
+    return x
+
+
+def owen_scramble(x: Array, seed: Array) -> Array:
+    """Nested uniform (Owen) scrambling of the 32-bit fraction ``x`` keyed by ``seed``
+    (B. Burley, "Practical Hash-based Owen Scrambling", JCGT 2020)."""
+    return reverse_bits(_laine_karras(reverse_bits(x), seed))
+
+
+def sobol_2d(i: Array) -> tuple[Array, Array]:
+    """The first two Sobol dimensions of index ``i`` as 32-bit fractions (``uint32``):
+    the van der Corput radical inverse, and the sequence of direction numbers
+    ``v_{k+1} = v_k ^ (v_k >> 1)`` (primitive polynomial ``x + 1``)."""
+    i = i.astype(jnp.uint32)
+    x = reverse_bits(i)
+    y = jnp.zeros_like(i)
+    v = jnp.uint32(1 << 31)
+    for k in range(32):
+        y = y ^ jnp.where((i >> k) & 1 == 1, v, jnp.uint32(0))
+        v = v ^ (v >> 1)
+    return x, y
+
+
+def _unit(bits: Array) -> Array:
+    """A ``uint32`` as a float32 in ``[0, 1)`` from its top 24 bits (exact)."""
+    top = jax.lax.bitcast_convert_type((bits >> 8).astype(jnp.uint32), jnp.int32)
+    return top.astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+
+
+def sample_2d(sampler: str, seed, pixel, sample, dim) -> tuple[Array, Array]:
+    """Two float32 in ``[0, 1)``: dimension pair ``dim`` of sample ``sample`` of ``pixel``.
+
+    A pure function of ``(seed, pixel, sample, dim)``, so an image does not
+    depend on chunks, tiles or devices. ``"independent"``: two hashed
+    uniforms. ``"sobol"``: the 2D Sobol (0, 2)-sequence, its index shuffled
+    and each coordinate Owen-scrambled per ``(seed, pixel, dim)`` (Burley
+    2020): each pixel's first ``2^k`` samples of a pair are stratified in
+    every elementary interval of area ``2^-k``, and pairs of different
+    ``dim`` are decorrelated by their independent scrambles ("padding").
+    """
+    if sampler == "independent":
+        return (uniform(seed, pixel, sample, dim, _STREAM_2D), uniform(seed, pixel, sample, dim, _STREAM_2D + 1))
+    if sampler != "sobol":
+        raise ValueError(f"sampler: unknown sampler {sampler!r}; use one of {', '.join(SAMPLERS)}")
+    key = hash_ints(seed, pixel, dim)
+    index = owen_scramble(jnp.asarray(sample).astype(jnp.uint32), lowbias32(key ^ jnp.uint32(0xA511E9B3)))
+    x, y = sobol_2d(index)
+    return (_unit(owen_scramble(x, lowbias32(key ^ jnp.uint32(0x63D83595)))),
+            _unit(owen_scramble(y, lowbias32(key ^ jnp.uint32(0x8E1F52C7)))))
+
+
+def uniform_sphere(u1: Array, u2: Array):
+    """A unit direction uniform on the sphere (density ``1 / (4 pi)``) from ``u1, u2`` in ``[0, 1)``."""
+    from .vec import V3
+
+    z = 1.0 - 2.0 * u1
+    r = jnp.sqrt(jnp.maximum(1.0 - z * z, 0.0))
+    phi = 2.0 * jnp.pi * u2
+    return V3(r * jnp.cos(phi), r * jnp.sin(phi), z)

@@ -13,12 +13,14 @@ import numbers
 from dataclasses import dataclass
 
 from .antialias import AntiAliasing, parse_aa
+from .sampling import SAMPLERS
 from .scene import SceneError
 
 SHADINGS = ("flat", "direct")
 METHODS = ("inverse", "moller-trumbore", "watertight")
 MODELS = ("report", "physical")
 BRANCHINGS = ("tree", "stochastic")
+STRATEGIES = ("mis", "light", "bsdf")
 MAX_SPP = 1 << 16
 
 
@@ -63,6 +65,18 @@ class Settings:
       early_exit: stop a chunk's bounce loop once all its rays have ended
         (``False`` runs all ``max_bounces`` iterations, which reverse-mode
         differentiation needs).
+      max_depth: path tracer (``integrator="path"``) path length in Mitsuba 3's
+        meaning: ``-1`` unbounded (Russian roulette ends paths), ``1`` only
+        emitters seen directly, ``2`` direct light, ``k`` paths of at most
+        ``k`` segments.
+      rr_depth: path tracer: Russian roulette from this depth on (Mitsuba's
+        ``rr_depth``, default 5).
+      strategy: path tracer: how direct light is estimated, ``"mis"``
+        (light and BSDF sampling, power heuristic), ``"light"`` (light
+        sampling only) or ``"bsdf"`` (BSDF sampling only; point lights are
+        then never found).
+      sampler: the random numbers of Monte Carlo integrators:
+        ``"independent"`` (hashed) or ``"sobol"`` (Owen-scrambled Sobol).
       aa: anti-aliasing of edge pixels (§9), an :class:`AntiAliasing` or its
         text form: ``"none"``, ``"uniform"``, ``"jittered:16"``,
         ``"adaptive:3"`` (``":all"`` appended: every pixel).
@@ -82,6 +96,10 @@ class Settings:
     spp: int = 1
     compact: int = 16384
     early_exit: bool = True
+    max_depth: int = -1
+    rr_depth: int = 5
+    strategy: str = "mis"
+    sampler: str = "independent"
     aa: AntiAliasing | str = AntiAliasing()
 
     def __post_init__(self):
@@ -94,7 +112,7 @@ class Settings:
         object.__setattr__(self, "aa", parse_aa(self.aa))  # one hashable form for the cache key
         for name, allowed in (
             ("integrator", NAMES), ("shading", SHADINGS), ("method", METHODS), ("kernel", KERNELS),
-            ("model", MODELS), ("branching", BRANCHINGS),
+            ("model", MODELS), ("branching", BRANCHINGS), ("strategy", STRATEGIES), ("sampler", SAMPLERS),
         ):
             value = getattr(self, name)
             if not isinstance(value, str) or value not in allowed:
@@ -106,7 +124,7 @@ class Settings:
             object.__setattr__(self, name, bool(value))
         ints = (
             ("chunk_size", 1, 1 << 22), ("max_bounces", 0, 1000), ("slots", 1, 256), ("spp", 1, MAX_SPP),
-            ("compact", 0, 1 << 22),
+            ("compact", 0, 1 << 22), ("max_depth", -1, 100000), ("rr_depth", 1, 100000),
         )
         for name, lo, hi in ints:
             value = getattr(self, name)
@@ -120,6 +138,9 @@ class Settings:
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not lo <= value <= hi:
                 raise SettingsError(f"{name}: {value!r} is out of range; use a number in [{lo}, {hi}]")
             object.__setattr__(self, name, float(value))
+
+        if not self.early_exit and self.max_depth < 0 and self.integrator == "path":
+            raise SettingsError("max_depth: -1 (unbounded) needs early_exit=True; give a bound, e.g. max_depth=8")
 
     def replace(self, **changes) -> "Settings":
         """A copy with some fields replaced, validated like the constructor."""

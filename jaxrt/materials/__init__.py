@@ -80,12 +80,20 @@ class Lobes(NamedTuple):
 
 class BSDFSample(NamedTuple):
     """A sampled direction ``wi`` with ``weight = f cos / pdf`` (``f`` for delta lobes), its ``pdf``
-    (0 for a delta lobe) and whether it is a delta (specular) lobe."""
+    (0 for a delta lobe) and whether it is a delta (specular) lobe.
+
+    ``eta``: the relative index ``n_to / n_from`` of a refraction (1 for a
+    reflection), as Mitsuba 3's ``BSDFSample3f.eta``. The weight of a
+    refraction in radiance transport already holds the ``1 / eta^2`` radiance
+    scaling; a path tracer multiplies its Russian-roulette throughput by the
+    product of ``eta^2`` to undo it (``docs/path-tracing.md``).
+    """
 
     direction: V3
     weight: V3
     pdf: Array
     delta: Array
+    eta: Any = 1.0
 
 
 class Material:

@@ -1,17 +1,31 @@
-"""The light's own surface (report §11): it shows the light's power and reflects nothing."""
+"""A light's surface: the report's §11 ceiling opening, and the physical model's area lights.
+
+In the report's model (the Whitted integrators) it shows the light's power and
+reflects nothing. In the physical model (:mod:`jaxrt.integrators.path`) any
+triangle, mesh or sphere of this kind is an area light: a Lambertian emitter
+of radiance ``radiance`` (linear RGB, W sr^-1 m^-2 in scene units) on the side
+its geometric normal points to (triangles: ``cross(v2 - v0, v1 - v0)``,
+spheres: outwards), on both sides with ``two_sided=1``, as Mitsuba 3's
+``area`` emitter; its BSDF is black. :mod:`jaxrt.emitters` samples it.
+"""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
 from ..vec import V3
-from . import Interaction, Lobes, Material
+from . import BSDFSample, Interaction, Lobes, Material, Param
+
+RADIANCE = Param("radiance", 3, (1.0, 1.0, 1.0), 0.0, float("inf"),
+                 "emitted linear RGB radiance of an area light (physical model)")
+TWO_SIDED = Param("two_sided", 1, 0.0, 0.0, 1.0, "1: the area light emits on both sides (physical model)")
 
 
 class Emitter(Material):
     """A light's surface (§11's ceiling opening): shows the light's colour, reflects nothing."""
 
     name = "emitter"
+    params = (RADIANCE, TWO_SIDED)
 
     def lobes(self, it: Interaction) -> Lobes:
         p = it.scene.light.power
@@ -24,3 +38,8 @@ class Emitter(Material):
 
     def pdf(self, it: Interaction, wi: V3):
         return jnp.zeros_like(it.srf.t)
+
+    def sample(self, it: Interaction, u1, u2) -> BSDFSample:
+        """A black BSDF: weight 0 (the path ends here)."""
+        z = jnp.zeros_like(it.srf.t)
+        return BSDFSample(it.srf.normal, V3(z, z, z), z, jnp.zeros_like(z, bool))

@@ -55,12 +55,26 @@ class _Dielectric(Material):
         return Lobes(reflect=reflect, refract=refract)
 
     def sample(self, it: Interaction, u1, u2) -> BSDFSample:
-        """One of the two delta lobes, chosen in proportion to its weight; the weight is their sum."""
+        """One of the two delta lobes, chosen in proportion to its weight; the weight is their sum.
+
+        In the physical model a refraction carries radiance, which is
+        ``(n_to / n_from)^2`` times denser on the far side: its weight is
+        divided by that (``r.eta = n_from / n_to``, so multiplied by
+        ``eta^2``), and the sample's ``eta`` is ``n_to / n_from``
+        (pbrt-v4 ``DielectricBxDF``, Mitsuba 3 ``dielectric``).
+        """
         reflect, refract = self._split(it)
         total = reflect + refract
         pick_reflect = u1 * total < reflect
-        d = where(pick_reflect, optics.reflect(it.d, it.srf.normal), it.refraction.direction)
-        return BSDFSample(d, V3(total, total, total), jnp.zeros_like(total), jnp.ones_like(total, bool))
+        r = it.refraction
+        d = where(pick_reflect, optics.reflect(it.d, it.srf.normal), r.direction)
+        refracted = ~pick_reflect & ~r.tir
+        if it.model == "physical":
+            w = jnp.where(refracted, total * r.eta * r.eta, total)
+            eta = jnp.where(refracted, 1.0 / r.eta, 1.0)
+        else:
+            w, eta = total, jnp.ones_like(total)
+        return BSDFSample(d, V3(w, w, w), jnp.zeros_like(total), jnp.ones_like(total, bool), eta)
 
 
 class Glass(_Dielectric):
