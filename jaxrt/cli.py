@@ -164,6 +164,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ray slots per pixel (tree branching; only glass_fresnel scenes split rays)")
     r.add_argument("--spp", type=_positive_int("--spp"), default=None,
                    help="paths per pixel (stochastic branching; only glass_fresnel scenes split rays)")
+    r.add_argument("--max-depth", type=_whole_number("--max-depth", -1), default=None,
+                   help="path tracer: longest path, Mitsuba's meaning (-1 unbounded, 1 emitters seen directly)")
+    r.add_argument("--rr-depth", type=_positive_int("--rr-depth"), default=None,
+                   help="path tracer: Russian roulette from this depth on (default 5)")
+    r.add_argument("--strategy", choices=("mis", "light", "bsdf"), default=None,
+                   help="path tracer: direct light by MIS (default), light sampling or BSDF sampling only")
+    r.add_argument("--sampler", choices=("independent", "sobol"), default=None,
+                   help="path tracer: independent random numbers (default) or Owen-scrambled Sobol")
+    r.add_argument("--time", type=_seconds("--time"), default=None, metavar="SECONDS",
+                   help="path tracer: stop after the pass that ends past this time budget")
     r.add_argument("--model", choices=("report", "physical"), default=None,
                    help="the report's formulas, or Lambert and exact Fresnel")
     r.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
@@ -211,6 +221,7 @@ MAX_HOST_DEVICES = 64
 SETTINGS_FLAGS = {
     "integrator": "--integrator", "method": "--method", "kernel": "--kernel", "max_bounces": "--max-bounces", "min_weight": "--min-weight",
     "branching": "--branching", "slots": "--slots", "spp": "--spp", "model": "--model", "aa": "--aa",
+    "max_depth": "--max-depth", "rr_depth": "--rr-depth", "strategy": "--strategy", "sampler": "--sampler",
 }
 
 
@@ -359,7 +370,9 @@ def ignored_flags(args, preset, settings) -> list[str]:
         return [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is not None]
 
     out = []
-    if not kinds.has("mirror", "glass", "glass_fresnel", "semi_specular"):
+    if settings.integrator == "path":
+        pass  # every path bounces and samples: --spp and --min-weight count
+    elif not kinds.has("mirror", "glass", "glass_fresnel", "semi_specular"):
         flags = given("max_bounces", "min_weight", "branching", "slots", "spp")
         if flags:
             out.append(f"{', '.join(flags)} {'has' if len(flags) == 1 else 'have'} no effect: scene "
@@ -468,6 +481,8 @@ def _render(args) -> int:
         return _render_distributed(args, preset, settings, cluster)
     if args.frames:
         return _render_frames(args, preset, settings)
+    if settings.integrator == "path":
+        return _render_progressive(args, preset, settings)
     devices = None
     if args.devices:
         devices = jax.devices()[: args.devices]
@@ -489,6 +504,46 @@ def _render(args) -> int:
         aovs = render_aovs(preset.scene, preset.camera, args.aov)
     path, extra = _write(args, image, aovs)
     print(f"{preset.name}: {args.width}x{args.height} in {seconds:.2f} s -> {path}{extra}", file=sys.stderr)
+    return 0
+
+
+#: Samples per pixel of one progressive pass at most (``--integrator path``).
+PASS_SPP = 16
+
+
+def pass_spp(total: int) -> int:
+    """Samples per pass for ``total`` samples: the largest divisor of ``total`` up to :data:`PASS_SPP`."""
+    return max(d for d in range(1, min(total, PASS_SPP) + 1) if total % d == 0)
+
+
+def _render_progressive(args, preset, settings) -> int:
+    """``--integrator path``: passes of samples with a progress bar, ``--time`` as a budget,
+    Ctrl-C writes the running mean (a whole image of fewer samples)."""
+    from tqdm.auto import tqdm
+
+    from .progressive import progressive
+
+    total = args.spp if args.spp is not None else (None if args.time is not None else settings.spp)
+    per = pass_spp(total) if total is not None else min(settings.spp, PASS_SPP)
+    settings = settings.replace(spp=per)
+    start = time.perf_counter()
+    last = None
+    with tqdm(total=total, unit="spp", disable=args.no_progress, desc="path") as bar:
+        try:
+            for last in progressive(preset.scene, preset.camera, settings, args.seed, spp=total,
+                                    seconds=args.time):
+                bar.update(per)
+        except KeyboardInterrupt:
+            if last is None:
+                print("jaxrt: interrupted before the first pass was finished; nothing written", file=sys.stderr)
+                return 130
+            path, _ = _write(args, last.image, {})
+            print(f"jaxrt: interrupted: the mean of {last.samples} spp -> {path}", file=sys.stderr)
+            return 130
+    path, _ = _write(args, last.image, {})
+    seconds = time.perf_counter() - start
+    print(f"{preset.name}: {preset.camera.width}x{preset.camera.height}, {last.samples} spp in {seconds:.2f} s -> {path}",
+          file=sys.stderr)
     return 0
 
 

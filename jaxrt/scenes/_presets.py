@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from ..lights import AreaLight, with_grid
 from ..scene import PointLight
 from .cornell import (
-    AMBIENT, COLOURS, LIGHT_DROP, LIGHT_POSITION, LIGHT_POWER, SURFACES, ceiling_with_opening,
+    AMBIENT, COLOURS, LIGHT_DROP, LIGHT_POSITION, LIGHT_POWER, OPENING_SIDE, SURFACES, ceiling_with_opening,
     cornell_triangles, light_fixture, opening_bounds, room_extension,
 )
 
@@ -105,7 +105,7 @@ def cornell_scene(
             groups += [(t, "fixture") for t in light_fixture()]
             colour_of["fixture"] = "white"
         groups += [(t, "light") for t in emitter]
-        rows_light = make_material("emitter", (1.0, 1.0, 1.0))
+        rows_light = make_material("emitter", (1.0, 1.0, 1.0), radiance=opening_radiance(light_power))
         overrides.setdefault("light", rows_light)
         colour_of["light"] = "white"
     if closed:
@@ -150,6 +150,18 @@ def cornell_scene(
     return scene.replace(area_light=light, light=PointLight(light.centre, light.power))
 
 
+def opening_radiance(power=LIGHT_POWER, side: float = OPENING_SIDE) -> tuple[float, float, float]:
+    """Radiance of the physical model's Lambertian light in the ceiling opening that emits the
+    report's power ``P`` into the room: a one-sided Lambertian square of area ``A``
+    emits ``pi A L``, so ``L = P / (pi A)`` (about 40.1 for the lab's ``P = 14``)."""
+    return tuple(float(p) / (np.pi * side * side) for p in power)
+
+
+#: The physical model's path tracer as the course box's preset uses it:
+#: Mitsuba's ``path`` with max depth 8 (docs/path-tracing.md).
+PATH = Settings(integrator="path", model="physical", spp=64, max_depth=8)
+
+
 # Camera steps for figs. 3-6 and light steps for figs. 8-9, 11-12 (world units,
 # radians): a few presses of the report's keys.
 BACKWARD = 1.0
@@ -184,6 +196,12 @@ def _figure(name: str, description: str, size: tuple[int, int] = (500, 500)):
 @_figure("cornell", "the default scene: course Cornell box, shadows and ambient (as fig 14)")
 def _cornell(c):
     return cornell_scene(), c, SHADOWS
+
+
+@_figure("cornell-path", "the course box lit by a Lambertian area light in its ceiling opening: "
+                        "path tracing, physical model, 64 spp")
+def _cornell_path(c):
+    return cornell_scene(area_light=(1, 1, False)), c, PATH
 
 
 @_figure("fig02", "closest-triangle colour, no lighting (report 2)")
