@@ -110,6 +110,7 @@ nav:
       - cornell-box.md
       - report-notes.md
       - antialiasing.md
+      - path-tracing.md
       - reliability.md
       - notebooks.md
   - Measurements:

@@ -42,6 +42,7 @@ from .. import emitters, materials
 from .._compact import compact
 from .._types import Array
 from ..camera import camera_rays
+from ..lights import _pairwise_sum
 from ..materials import BSDFSample, Interaction, Material
 from ..sampling import sample_2d
 from ..shading import hit_table, spawn, surface
@@ -50,7 +51,9 @@ from . import Context, Stats
 from .local import interaction, kind_mask
 
 #: Paths traced together in the wavefront (a static batch; a depth's last batch is padded).
-TRACE_BATCH = 4096
+#: The same for every chunk size, so each path is computed by the same program
+#: (XLA fuses, and so rounds, a batch of another size differently: 1-ulp changes).
+TRACE_BATCH = 1024
 #: Russian roulette never continues a path with probability above this (Mitsuba's 0.95).
 RR_MAX = 0.95
 
@@ -206,7 +209,7 @@ def trace(scene, st: PathState, pixel: Array, sample: Array, ctx: Context):
     """
     settings = ctx.settings
     M = st.alive.shape[0]
-    B = min(TRACE_BATCH, M)
+    B = TRACE_BATCH
     table = hit_table(scene)
     lt = emitters.light_table(scene, table)
     dense = not settings.compact or not settings.early_exit
@@ -281,7 +284,8 @@ def radiance(scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
     st = PathState(o, d, V3(one, one, one), V3(zero, zero, zero), one, zero, jnp.ones((M,), bool),
                    jnp.ones((M,), bool) if settings.max_depth != 0 else jnp.zeros((M,), bool))
     L, reached, segments = trace(scene, st, pix, sample, ctx)
-    colour = L.map(lambda a: a.reshape(N, S).mean(1)) if S > 1 else L
+    # A fixed pairwise order: XLA's reductions sum in an order that depends on N.
+    colour = L.map(lambda a: _pairwise_sum(a.reshape(N, S)) * (1.0 / S)) if S > 1 else L
     if return_stats:
         return colour, Stats(reached.reshape(N, S).max(1), segments.reshape(N, S).sum(1))
     return colour
