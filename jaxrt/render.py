@@ -91,8 +91,10 @@ def chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:
     chunk = aligned(math.ceil(n / n_chunks))
     ids = jnp.arange(n_chunks * chunk, dtype=jnp.int32)
     ids = jnp.minimum(ids, n - 1)  # padding repeats the last pixel, then is cut off
-    if n_chunks == 1:
-        return fn(ids)[:n]
+    # One chunk goes through lax.map too: a loop body is compiled (fused, and so
+    # rounded) the same way for any trip count, while the same function at the
+    # top level of the program is fused otherwise (the path tracer's images
+    # moved by an ulp in a few pixels between one chunk and several).
     out = jax.lax.map(fn, ids.reshape(n_chunks, chunk))
     return out.reshape(n_chunks * chunk, -1)[:n]
 
