@@ -4,12 +4,13 @@ Scenes are tiny (16x16) and few settings are compiled: each test module's
 programs are the cost (a path tracer's loop compiles to one large program).
 """
 
+import jax
 import numpy as np
 import pytest
 
 import jaxrt
 from jaxrt import emitters, sampling
-from jaxrt.progressive import progressive, render_pass
+from jaxrt.progressive import _pass_jit, progressive
 from jaxrt.scene import SceneError, make_material, make_scene
 from jaxrt.settings import Settings, SettingsError
 
@@ -38,7 +39,7 @@ FURNACE = DIRECT / (1 - RHO)
 
 def passes(scene, camera, settings, n, seed=0):
     """``(n, H, W, 3)``: ``n`` independent passes (their own sample numbers) of one compiled program."""
-    return np.stack([np.asarray(render_pass(scene, camera, settings, np.uint32(seed), np.uint32(k)))
+    return np.stack([np.asarray(_pass_jit(scene, camera, settings, np.uint32(seed), np.uint32(k)))
                      for k in range(n)])
 
 
@@ -71,21 +72,19 @@ def test_error_falls_as_one_over_sqrt_spp(furnace_passes):
     assert abs(slope + 0.5) < 0.12, (slope, rmse)
 
 
-@pytest.mark.parametrize("max_depth, expected", [(1, 0.0), (2, DIRECT)])
-def test_max_depth_has_mitsubas_meaning(max_depth, expected):
-    # 1: only emitters seen directly (a point light is never seen): black. 2: direct
-    # light, which for a point light at the centre is the same number at every pixel,
-    # with no noise at all (the light is sampled with probability 1): float32 rounding.
-    s = PATH.replace(max_depth=max_depth, spp=1)
-    img = np.asarray(jaxrt.render(furnace_scene(), furnace_camera(), s))
-    np.testing.assert_allclose(img, expected, rtol=1e-5, atol=1e-7)
+def test_max_depth_2_is_direct_light_alone():
+    # Mitsuba's meaning: 2 is direct light, which for a point light at the centre is
+    # the same number at every pixel, with no noise at all (the light is sampled with
+    # probability 1): float32 rounding. (max_depth=1, emitters seen directly: see
+    # test_emitters_are_one_sided.)
+    s = PATH.replace(max_depth=2)
+    img = np.asarray(_pass_jit(furnace_scene(), furnace_camera(), s, np.uint32(0), np.uint32(0)))
+    np.testing.assert_allclose(img, DIRECT, rtol=1e-5)
 
 
 def test_same_image_for_any_chunk_size_and_tiling(furnace_passes):
-    scene, camera = furnace_scene(), furnace_camera()
-    small = np.asarray(render_pass(scene, camera, PATH.replace(chunk_size=64), np.uint32(0), np.uint32(0)))
-    np.testing.assert_array_equal(small, furnace_passes[0])
-    tiled = jaxrt.render_tiles(scene, camera, PATH, tile_size=64, progress=False)
+    # Tiles of 64 pixels are chunks of 64 pixels; the pass is one chunk of 256.
+    tiled = jaxrt.render_tiles(furnace_scene(), furnace_camera(), PATH, tile_size=64, progress=False)
     np.testing.assert_array_equal(np.asarray(tiled), furnace_passes[0])
 
 
@@ -212,13 +211,14 @@ def test_emitters_are_one_sided():
     from jaxrt.vec import V3
 
     scene = lit_scene()
-    s = PATH.replace(max_depth=1, spp=1)
-    o = V3(jnp.asarray([0.1, 0.1]), jnp.asarray([0.5, -1.5]), jnp.asarray([0.25, 0.25]))
-    d = V3(jnp.zeros(2), jnp.asarray([-1.0, 1.0]), jnp.zeros(2))
-    ctx = Context(s, jaxrt.make_intersector("fast", scene=scene), jnp.uint32(0), jnp.arange(2))
-    L = np.asarray(radiance(scene, o, d, ctx).stack())
+    s = PATH.replace(max_depth=1, spp=1)  # emitters seen directly, nothing else
+    o = V3(jnp.asarray([0.1, 0.1, 0.1]), jnp.asarray([0.5, -1.5, 0.5]), jnp.asarray([0.25, 0.25, 0.25]))
+    d = V3(jnp.zeros(3), jnp.asarray([-1.0, 1.0, 1.0]), jnp.zeros(3))
+    ctx = Context(s, jaxrt.make_intersector("fast", scene=scene), jnp.uint32(0), jnp.arange(3))
+    L = np.asarray(jax.jit(lambda o, d: radiance(scene, o, d, ctx).stack())(o, d))
     np.testing.assert_array_equal(L[0], 3.0)
     np.testing.assert_array_equal(L[1], 0.0)
+    np.testing.assert_array_equal(L[2], 0.0)  # the lit floor: not an emitter, so black at max_depth=1
 
 
 # --------------------------------------------------------------------------
