@@ -139,6 +139,9 @@ class Settings:
                 raise SettingsError(f"{name}: {value!r} is out of range; use a number in [{lo}, {hi}]")
             object.__setattr__(self, name, float(value))
 
+        if self.integrator == "path" and self.aa.enabled:
+            raise SettingsError(f"aa: {self.aa} does not apply to the path tracer, which samples each pixel's "
+                                "area itself; use aa='none' and more spp")
         if not self.early_exit and self.max_depth < 0 and self.integrator == "path":
             raise SettingsError("max_depth: -1 (unbounded) needs early_exit=True; give a bound, e.g. max_depth=8")
 

@@ -263,6 +263,7 @@ def test_sobol_furnace_is_unbiased_too():
     (dict(strategy="nee"), r"strategy: unknown strategy 'nee'; use one of mis, light, bsdf"),
     (dict(sampler="halton"), r"sampler: unknown sampler 'halton'; use one of independent, sobol"),
     (dict(early_exit=False), r"max_depth: -1 \(unbounded\) needs early_exit=True"),
+    (dict(aa="jittered:4"), r"aa: jittered:4 does not apply to the path tracer.*spp"),
 ])
 def test_bad_path_settings_are_refused_by_name(changes, message):
     with pytest.raises(SettingsError, match=message):
@@ -271,7 +272,6 @@ def test_bad_path_settings_are_refused_by_name(changes, message):
 
 @pytest.mark.parametrize("changes, message", [
     (dict(model="report"), r"integrator: path cannot render this scene: .*model='physical'"),
-    (dict(aa="jittered:4"), r"integrator: path cannot render this scene: aa=jittered:4.*spp"),
 ])
 def test_path_refuses_what_it_cannot_render(changes, message):
     with pytest.raises(SceneError, match=message):

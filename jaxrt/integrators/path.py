@@ -308,8 +308,6 @@ class Path:
         if settings.model != "physical":
             return ("the path tracer computes radiance, which the report's model does not define; "
                     "use model='physical' (--model physical)")
-        if settings.aa.enabled:
-            return f"aa={settings.aa}: the path tracer samples each pixel's area itself; use aa='none' and spp"
         for kind in _kinds(scene):
             if not _samples(kind):
                 return f"material {kind!r} does not implement sample/eval/pdf; use another material"
