@@ -103,6 +103,7 @@ def main() -> None:
     ap.add_argument("--reference-runs", type=int, default=8)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--write-reference", default=None, metavar="FILE.npz")
+    ap.add_argument("--accuracy-only", action="store_true", help="skip the timing rows (no lock needed)")
     args = ap.parse_args()
 
     import drjit as dr
@@ -150,6 +151,8 @@ def main() -> None:
               f"(standard error {rel_se:.4%}); pixels beyond 3 standard errors {np.mean(np.abs(z) > 3):.2%} "
               f"(0.27 % expected)\n")
 
+        if args.accuracy_only:
+            return
         # Time against error: Mitsuba at 4, 16, 64 spp (alternating rounds, medians).
         m_rows = {}
         for spp in (4, 16, 64):

@@ -281,3 +281,28 @@ def test_path_refuses_what_it_cannot_render(changes, message):
 def test_progressive_refuses_a_bad_budget():
     with pytest.raises(SceneError, match="spp: 0 is not a positive number"):
         next(progressive(furnace_scene(), furnace_camera(), PATH, spp=0))
+
+
+def test_course_box_agrees_with_mitsuba_per_block():
+    # tests/data/path_cornell16.npz: Mitsuba 3.9 `path` (llvm_ad_rgb, max depth 8, rr
+    # depth 5, box filter) on the same scene, 16384 spp in 16 runs, with its
+    # per-pixel standard error (benchmarks/path.py --write-reference). jaxrt's
+    # 256 spp in 16 passes. Per 4x4-pixel block and channel, the difference over the
+    # combined standard error (both pooled over the block's pixels, many degrees of
+    # freedom): |z| < 4.5 for all 48 (a false alarm about once in 3000 runs).
+    ref = np.load(jaxrt_data("path_cornell16.npz"))
+    p = jaxrt.get_preset("cornell-path", 16, 16)
+    runs = passes(p.scene, p.camera, p.settings.replace(spp=16), 16)
+
+    def block(x):
+        return x.reshape(4, 4, 4, 4, 3).mean((1, 3))
+
+    se2 = block(runs.var(0, ddof=1)) / (16 * runs.shape[0]) + block(ref["se"].astype(np.float64) ** 2) / 16
+    z = (block(runs.mean(0)) - block(ref["mean"])) / np.sqrt(se2)
+    assert np.abs(z).max() < 4.5, np.abs(z).max()
+
+
+def jaxrt_data(name):
+    import pathlib
+
+    return pathlib.Path(__file__).parent / "data" / name
