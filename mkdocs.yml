@@ -114,6 +114,7 @@ nav:
       - antialiasing.md
       - gradients.md
       - flare-and-water.md
+      - path-tracing.md
       - reliability.md
       - notebooks.md
   - Measurements:

@@ -110,7 +110,8 @@ class Dielectric(Material):
         pick = u1 < R
         d = where(pick, optics.reflect(it.d, r.normal), r.direction)
         w = jnp.where(pick, 1.0, r.eta * r.eta)
-        return BSDFSample(d, _one(w), jnp.zeros_like(w), jnp.ones_like(w, bool))
+        # eta of the sample: n_to / n_from of a refraction, 1 of a reflection (BSDFSample.eta)
+        return BSDFSample(d, _one(w), jnp.zeros_like(w), jnp.ones_like(w, bool), jnp.where(pick, 1.0, 1.0 / r.eta))
 
     def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         alpha = self._alpha(it)
@@ -136,7 +137,8 @@ class Dielectric(Material):
         pdf = self._eval_pdf(it, wi)[1]
         is_smooth = alpha < mf.SMOOTH_ALPHA
         return BSDFSample(where(is_smooth, smooth.direction, wi), where(is_smooth, smooth.weight, _one(w)),
-                          jnp.where(is_smooth, 0.0, jnp.where(ok, pdf, 0.0)), is_smooth)
+                          jnp.where(is_smooth, 0.0, jnp.where(ok, pdf, 0.0)), is_smooth,
+                          jnp.where(is_smooth, smooth.eta, jnp.where(pick, 1.0, 1.0 / eta)))
 
 
 class RoughDielectric(Dielectric):
