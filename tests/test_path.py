@@ -49,10 +49,16 @@ def furnace_passes():
 
 
 def z_score(samples, exact):
-    """``(mean - exact) / standard error`` of the image mean, from independent passes ``(n, ...)``."""
-    pixel_var = samples.var(0, ddof=1)  # per pixel, across passes; pixels are independent
-    se = np.sqrt(pixel_var.mean() / (samples.shape[0] * pixel_var.size))
-    return (samples.mean() - exact) / se
+    """``(mean - exact) / standard error`` of the image mean, from independent passes ``(n, H, W, 3)``.
+
+    Pixels are independent, their three channels are not (one path carries all three:
+    in a grey scene they are the same number), so the channels are averaged first;
+    counting them as independent values understated the error by up to sqrt(3).
+    """
+    values = samples.mean(-1)
+    pixel_var = values.var(0, ddof=1)  # per pixel, across passes
+    se = np.sqrt(pixel_var.mean() / (values.shape[0] * pixel_var.size))
+    return (values.mean() - exact) / se
 
 
 def test_white_furnace_converges_to_the_integrating_sphere_radiance(furnace_passes):
