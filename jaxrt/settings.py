@@ -81,6 +81,14 @@ class Settings:
       aa: anti-aliasing of edge pixels (§9), an :class:`AntiAliasing` or its
         text form: ``"none"``, ``"uniform"``, ``"jittered:16"``,
         ``"adaptive:3"`` (``":all"`` appended: every pixel).
+      photons: photon mapper (``integrator="photon"``): photons emitted per pass.
+      photon_passes: photon mapper: passes (each a camera pass and a photon pass)
+        per render; per-pixel radii shrink from pass to pass.
+      photon_radius: photon mapper: the initial gather radius (world units);
+        ``0`` picks a hundredth of the scene's bounding radius.
+      photon_alpha: photon mapper: the share of each pass's new photons a
+        pixel keeps (Hachisuka and Jensen's alpha, in ``(0, 1)``, default 2/3);
+        the radius shrinks as ``r^2 *= (N + alpha M) / (N + M)``.
       gradients: ``"off"`` (the forward renderer, bit for bit: hit distances
         carry no derivative and the bounce loops stop early) or
         ``"interior"`` (for ``jax.grad``: each ray's winning primitive is
@@ -110,6 +118,10 @@ class Settings:
     sampler: str = "independent"
     aa: AntiAliasing | str = AntiAliasing()
     gradients: str = "off"
+    photons: int = 1 << 16
+    photon_passes: int = 16
+    photon_radius: float = 0.0
+    photon_alpha: float = 2.0 / 3.0
 
     def __post_init__(self):
         from . import accel, integrators
@@ -135,6 +147,7 @@ class Settings:
         ints = (
             ("chunk_size", 1, 1 << 22), ("max_bounces", 0, 1000), ("slots", 1, 256), ("spp", 1, MAX_SPP),
             ("compact", 0, 1 << 22), ("max_depth", -1, 100000), ("rr_depth", 1, 100000),
+            ("photons", 64, 1 << 24), ("photon_passes", 1, 1 << 20),
         )
         for name, lo, hi in ints:
             value = getattr(self, name)
@@ -143,14 +156,20 @@ class Settings:
             if not lo <= value <= hi:
                 raise SettingsError(f"{name}: {value!r} is out of range; use a whole number in {lo}..{hi}")
             object.__setattr__(self, name, int(value))  # numpy integers hash and print as ints
-        for name, lo, hi in (("min_weight", 0.0, 1.0),):
+        for name, lo, hi in (("min_weight", 0.0, 1.0), ("photon_radius", 0.0, 1e6)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not lo <= value <= hi:
                 raise SettingsError(f"{name}: {value!r} is out of range; use a number in [{lo}, {hi}]")
             object.__setattr__(self, name, float(value))
 
-        if self.integrator == "path" and self.aa.enabled:
-            raise SettingsError(f"aa: {self.aa} does not apply to the path tracer, which samples each pixel's "
+        if (isinstance(self.photon_alpha, bool) or not isinstance(self.photon_alpha, numbers.Real)
+                or not 0.0 < self.photon_alpha < 1.0):
+            raise SettingsError(f"photon_alpha: {self.photon_alpha!r} is out of range; use a number in (0, 1), "
+                                "e.g. 2/3")
+        object.__setattr__(self, "photon_alpha", float(self.photon_alpha))
+        if self.integrator in ("path", "photon") and self.aa.enabled:
+            raise SettingsError(f"aa: {self.aa} does not apply to the {'path tracer' if self.integrator == 'path' else 'photon mapper'}, "
+                                "which samples each pixel's "
                                 "area itself; use aa='none' and more spp")
         if not self.early_exit and self.max_depth < 0 and self.integrator == "path":
             raise SettingsError("max_depth: -1 (unbounded) needs early_exit=True; give a bound, e.g. max_depth=8")

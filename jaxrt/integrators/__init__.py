@@ -10,7 +10,8 @@ only through :mod:`jaxrt.materials` (see :mod:`jaxrt.integrators.local`), so
 new intersectors and materials need no change here.
 
 Registered: ``direct`` (report §2-§6, §11), ``whitted`` (§7-§10, §12) and
-``path`` (global illumination, physical model only; never chosen by ``auto``).
+``path`` (global illumination, physical model only; never chosen by ``auto``)
+and ``photon`` (stochastic progressive photon mapping: caustics, physical model only).
 ``Settings(integrator="auto")`` keeps the report's choice: ``whitted`` when a
 material of the scene continues rays (mirror, glass, semi-specular), else
 ``direct``. ``docs/architecture.md`` says how to add one.
@@ -72,10 +73,11 @@ class Integrator(Protocol):
 from .direct import Direct  # noqa: E402
 from .local import continues  # noqa: E402
 from .path import Path  # noqa: E402
+from .photon import Photon  # noqa: E402
 from .whitted import Whitted  # noqa: E402
 
 #: Integrators by name (``Settings.integrator``, ``jaxrt render --integrator``).
-REGISTRY: dict[str, Integrator] = {i.name: i for i in (Direct(), Whitted(), Path())}
+REGISTRY: dict[str, Integrator] = {i.name: i for i in (Direct(), Whitted(), Path(), Photon())}
 
 #: Names ``Settings.integrator`` accepts.
 NAMES = ("auto",) + tuple(REGISTRY)
@@ -96,4 +98,4 @@ def choose(scene, settings) -> Integrator:
     return integrator
 
 
-__all__ = ["Context", "Direct", "Integrator", "NAMES", "Path", "REGISTRY", "Stats", "Whitted", "choose"]
+__all__ = ["Context", "Direct", "Integrator", "NAMES", "Path", "Photon", "REGISTRY", "Stats", "Whitted", "choose"]

@@ -142,6 +142,27 @@ def dimension(depth, j: int):
 # --------------------------------------------------------------------------
 
 
+def next_event(scene, table, lt, srf, it: Interaction, beta: V3, active, u_pick, u1, u2, intersector,
+               mis: bool) -> V3:
+    """Next-event estimation at the hits ``srf``: a light chosen by power with ``u_pick`` and
+    sampled with ``u1, u2``, a shadow ray, and ``beta f cos L_e / p_light`` where unblocked
+    (times the power-heuristic weight against the BSDF's density when ``mis``; 0 where not
+    ``active``). Also the direct light of :mod:`jaxrt.integrators.photon`'s visible points."""
+    with jax.named_scope("next_event"):
+        ls = emitters.sample_light(scene, table, lt, srf.point, u_pick, u1, u2)
+        side = jnp.where(dot(ls.direction, srf.spawn_normal) >= 0, 1.0, -1.0)  # the facet's side
+        origin = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
+        f = bsdf_eval(scene, it, ls.direction)
+        useful = active & (ls.pdf > 0) & (_max3(f) > 0)
+        with jax.named_scope("shadow_rays"):
+            blocked = intersector.occluded(scene, origin, ls.end - origin, ls.t_max)
+        w = 1.0 / jnp.where(ls.pdf > 0, ls.pdf, 1.0)
+        if mis:
+            w = w * jnp.where(ls.delta, 1.0, power_heuristic(ls.pdf, bsdf_pdf(scene, it, ls.direction)))
+        w = jnp.where(useful & ~blocked, w, 0.0)
+        return beta * f * ls.radiance * w
+
+
 def extend(scene, table, lt, st: PathState, depth, pixel, sample, ctx: Context):
     """One vertex for a batch of paths ``st`` (``(B,)`` leaves): intersect, add emission (MIS),
     next-event estimation (MIS), sample the BSDF, Russian roulette. Returns the new state."""
@@ -168,20 +189,9 @@ def extend(scene, table, lt, st: PathState, depth, pixel, sample, ctx: Context):
     u_pick, u_rr = sample_2d(sampler, ctx.seed, pixel, sample, dimension(depth, 2))
 
     if strategy != "bsdf":  # next-event estimation
-        with jax.named_scope("next_event"):
-            u1, u2 = sample_2d(sampler, ctx.seed, pixel, sample, dimension(depth, 1))
-            ls = emitters.sample_light(scene, table, lt, srf.point, u_pick, u1, u2)
-            side = jnp.where(dot(ls.direction, srf.spawn_normal) >= 0, 1.0, -1.0)  # the facet's side
-            origin = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
-            f = bsdf_eval(scene, it, ls.direction)
-            useful = active & (ls.pdf > 0) & (_max3(f) > 0)
-            with jax.named_scope("shadow_rays"):
-                blocked = intersector.occluded(scene, origin, ls.end - origin, ls.t_max)
-            w = 1.0 / jnp.where(ls.pdf > 0, ls.pdf, 1.0)
-            if strategy == "mis":
-                w = w * jnp.where(ls.delta, 1.0, power_heuristic(ls.pdf, bsdf_pdf(scene, it, ls.direction)))
-            w = jnp.where(useful & ~blocked, w, 0.0)
-            radiance = radiance + st.beta * f * ls.radiance * w
+        u1, u2 = sample_2d(sampler, ctx.seed, pixel, sample, dimension(depth, 1))
+        radiance = radiance + next_event(scene, table, lt, srf, it, st.beta, active, u_pick, u1, u2,
+                                         intersector, strategy == "mis")
 
     u1, u2 = sample_2d(sampler, ctx.seed, pixel, sample, dimension(depth, 0))
     u3 = None
