@@ -249,14 +249,15 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index):
             jnp.stack([x[3] for x in out]))
 
 
-def photon_map(scene, settings, intersector, table, lt, seed, index) -> PhotonMap:
-    """Pass ``index``'s photons in a hashed uniform grid of cells of the initial radius."""
+def photon_map(scene, settings, intersector, table, lt, seed, index, size=None) -> PhotonMap:
+    """Pass ``index``'s photons in a hashed uniform grid of cells of side ``size`` (at least the
+    largest gather radius; default the initial radius)."""
     pos, dirs, flux, stored = trace_photons(scene, settings, intersector, table, lt, seed, index)
     flat = lambda v: V3(*(c.reshape(-1) for c in v))  # noqa: E731
     pos, dirs, flux, stored = flat(pos), flat(dirs), flat(flux), stored.reshape(-1)
     S = stored.shape[0]
     T = 1 << max(int(S - 1).bit_length(), 4)
-    size = initial_radius(scene, settings, lt)
+    size = initial_radius(scene, settings, lt) if size is None else size
     cell = _cell(pos, size)
     key = jnp.where(stored, _hash(cell, T), T)
     order = jnp.argsort(key, stable=True)
@@ -450,6 +451,52 @@ def run(scene, o: V3, d: V3, ctx: Context, passes: int | None = None) -> tuple[V
     return estimate(state, passes, settings.photons), state
 
 
+def image_pass(scene, camera, settings, seed, state: PixelState, index) -> PixelState:
+    """Pass ``index`` over the whole image (traced): the new per-pixel state ``(H * W,)``.
+
+    The grid's cells are the largest radius of ``state`` (so a state that
+    starts from any radii, e.g. :func:`init_state` with ``radius`` replaced,
+    runs the same program). ``index`` ``0 .. P - 1`` are the passes that
+    ``jaxrt.render`` runs with ``photon_passes = P``.
+    """
+    from ..accel import make_intersector
+    from ..sampling import seed_word
+
+    n = camera.width * camera.height
+    pixel = jnp.arange(n, dtype=jnp.int32)
+    intersector = make_intersector(settings.kernel, settings.method, scene)
+    ctx = Context(settings, intersector, seed_word(seed) if not hasattr(seed, "dtype") else seed, pixel, 0,
+                  (camera, jnp.float32(0), jnp.float32(camera.height)), camera.position)
+    table = hit_table(scene)
+    lt = emitters.light_table(scene, table)
+    index = jnp.asarray(index, jnp.uint32)
+    pm = photon_map(scene, settings, intersector, table, lt, ctx.seed, index, jnp.max(state.radius))
+    return pixel_pass(scene, table, lt, pm, state, camera_sampler(ctx), pixel, index, ctx)
+
+
+_image_pass_jit = jax.jit(image_pass, static_argnames="settings")
+
+
+def passes(scene, camera, settings, seed=0, count: int | None = None, radius: float | None = None):
+    """Yield ``(k, image (H, W, 3) NumPy, state)`` after each of ``count`` passes (default
+    ``settings.photon_passes``), one compiled pass for any count; ``radius`` (traced) replaces
+    the initial radius. The image after ``P`` passes is ``jaxrt.render``'s with
+    ``photon_passes = P`` (the same photons and camera samples, up to float32 rounding)."""
+    import numpy as np
+
+    from ..sampling import seed_word
+
+    count = settings.photon_passes if count is None else count
+    state = init_state(scene, settings, camera.width * camera.height)
+    if radius is not None:
+        state = state._replace(radius=jnp.full_like(state.radius, radius))
+    seed = seed_word(seed)
+    for k in range(count):
+        state = _image_pass_jit(scene, camera, settings, seed, state, np.uint32(k))
+        image = estimate(state, k + 1, settings.photons).stack()
+        yield k + 1, np.asarray(image).reshape(camera.height, camera.width, 3), state
+
+
 class Photon:
     """Stochastic progressive photon mapping (physical model only): caustics from point lights."""
 
@@ -478,5 +525,6 @@ class Photon:
         return colour
 
 
-__all__ = ["Photon", "PhotonMap", "PixelState", "estimate", "gather", "photon_map", "run", "update",
+__all__ = ["Photon", "PhotonMap", "PixelState", "estimate", "gather", "image_pass", "passes", "photon_map", "run",
+           "update",
            "visible_points"]
