@@ -1,0 +1,177 @@
+"""Stochastic progressive photon mapping (jaxrt/integrators/photon.py) against analytic answers.
+
+Two tiny scenes, each one compiled pass (the photon pass's program is the
+cost): a diffuse plane lit by a point light and by its image in a plane
+mirror (the caustic: every photon stored there bounced off the mirror), and
+the integrating sphere of tests/test_path.py. Tolerances come from the
+photon counts the estimates rest on (Poisson noise, relative ``1 / sqrt(N)``).
+"""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxrt
+from jaxrt.camera import camera_rays
+from jaxrt.integrators import photon
+from jaxrt.scene import make_material, make_scene
+from jaxrt.settings import Settings, SettingsError
+
+RHO, POWER = 0.8, 10.0
+ZF, ZL, ZM, ZC = 2.0, 1.5, 1.4, 1.8  # floor, light, mirror and camera planes (the camera looks +z)
+W = 16
+#: max_depth=2: photons of at most two segments (light, mirror, floor), so the photon term is the
+#: caustic alone; the camera's floor hit is its visible point, lit directly by next-event estimation.
+MIRROR = Settings(integrator="photon", model="physical", photons=1 << 14, photon_passes=16,
+                  photon_radius=0.03, max_depth=2, chunk_size=64)
+
+
+def quad(z, s=10.0):
+    a, b, c, d = [-s, -s, z], [s, -s, z], [s, s, z], [-s, s, z]
+    return [[a, b, c], [a, c, d]]
+
+
+def mirror_scene():
+    return make_scene(triangles=quad(ZF) + quad(ZM), triangle_material=[0, 0, 1, 1],
+                      materials=[make_material("diffuse", (RHO,) * 3), make_material("mirror")],
+                      light_position=(0, 0, ZL), light_power=(POWER,) * 3)
+
+
+def mirror_camera():
+    return jaxrt.make_camera(W, W, position=(0.0, 0.0, ZC), focal=W / 4)
+
+
+def floor_points(n=8):
+    """Float64 floor points of an ``n x n`` grid of positions in each pixel: ``(W, W, n*n)`` of r^2."""
+    ys, xs = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(n) + 0.5) / n, indexing="ij")
+    px = (np.arange(W)[None, :, None, None] + xs[None, None]).repeat(W, 0)
+    py = (np.arange(W)[:, None, None, None] + ys[None, None]).repeat(W, 1)
+    _, d = camera_rays(mirror_camera(), jnp.asarray(px.ravel(), jnp.float32), jnp.asarray(py.ravel(), jnp.float32))
+    d = np.stack([np.asarray(c, np.float64) for c in d], -1)
+    x = d * ((ZF - ZC) / d[:, 2])[:, None]
+    return (x[:, 0] ** 2 + x[:, 1] ** 2).reshape(W, W, n * n), x
+
+
+I = POWER / (4 * np.pi)
+H_DIRECT = ZF - ZL
+H_IMAGE = 2 * (ZF - ZM) - (ZF - ZL)  # the light's mirror image, seen from the floor
+
+
+def irradiance(h, r2):
+    """A point source of intensity I at height h over a plane: E = I cos / d^2 = I h / d^3."""
+    return I * h / (r2 + h * h) ** 1.5
+
+
+@pytest.fixture(scope="module")
+def references():
+    r2, _ = floor_points()
+    # Lambert: L = rho / pi E, averaged over each pixel (the box filter)
+    direct = (RHO / np.pi * irradiance(H_DIRECT, r2)).mean(-1)
+    caustic = (RHO / np.pi * irradiance(H_IMAGE, r2)).mean(-1)
+    return direct, caustic
+
+
+@pytest.fixture(scope="module")
+def small_radius():
+    out = list(photon.passes(mirror_scene(), mirror_camera(), MIRROR, seed=0))
+    return out[-1]
+
+
+def test_caustic_of_a_plane_mirror_is_the_image_lights_irradiance(small_radius, references):
+    k, image, state = small_radius
+    direct, caustic = references
+    photon_term = image[..., 0] - direct
+    n_total = float(np.sum(state.count))  # effective photons behind the estimate (alpha-discounted)
+    # The image mean of the photon term: r stays below 0.03 against a caustic that changes over
+    # H_IMAGE = 0.7 (a disk bias of ~0.75 (r / 0.7)^2 < 0.2 %), so the error is the Poisson noise
+    # of the photons found, relative 1 / sqrt(n_total) for the mean: 4 of those.
+    assert abs(photon_term.mean() / caustic.mean() - 1) < 4 / np.sqrt(n_total), (photon_term.mean(), caustic.mean())
+    # Each pixel's own noise is that of its own count (disks smaller than a pixel's footprint):
+    # its spread matches 1 / sqrt(N) within 50 % (256 pixels estimate a spread to ~5 %).
+    spread = np.std(photon_term / caustic - 1)
+    expected = np.sqrt(np.mean(1.0 / state.count))
+    assert 0.5 * expected < spread < 1.5 * expected, (spread, expected)
+    # the colour channels carry the same (white) photons
+    np.testing.assert_allclose(image[..., 1], image[..., 0], rtol=1e-6)
+    # the radius shrank as Hachisuka and Jensen's update says: r^2 N-ratio, never growing
+    assert np.all(np.asarray(state.radius) <= 0.03 + 1e-7) and np.mean(state.radius) < 0.03 * 0.8
+
+
+def test_bias_falls_as_the_radius_shrinks(references):
+    # A large first radius (0.4 against a caustic of scale 0.7) blurs the peak under the light:
+    # after one pass the centre reads the disk average of the irradiance. Passes shrink r and
+    # the estimate moves towards the point value.
+    direct, caustic = references
+    r0 = 0.4
+    _, x = floor_points()
+    centre = (slice(6, 10), slice(6, 10))
+    # the disk average of the caustic around each floor point, by a 64-point polar quadrature
+    rr, th = np.meshgrid(np.sqrt((np.arange(16) + 0.5) / 16) * r0, 2 * np.pi * (np.arange(32) + 0.5) / 32)
+    q = x[:, None, :2] + np.stack([rr.ravel() * np.cos(th.ravel()), rr.ravel() * np.sin(th.ravel())], -1)[None]
+    blurred = (RHO / np.pi * irradiance(H_IMAGE, (q**2).sum(-1))).mean(-1).reshape(W, W, -1).mean(-1)
+    predicted = blurred[centre].mean() / caustic[centre].mean() - 1  # about -20 %
+    errors = {}
+    for k, image, state in photon.passes(mirror_scene(), mirror_camera(), MIRROR, seed=1, radius=r0):
+        if k in (1, 16):
+            errors[k] = (image[..., 0] - direct)[centre].mean() / caustic[centre].mean() - 1
+            counts = np.asarray(state.count).reshape(W, W)[centre]
+            if k == 1:
+                # the first pass is the plain disk estimate: its bias within the noise of the
+                # ~1000 photons each central disk holds (relative 1 / sqrt(16 * N) for 16 pixels
+                # whose disks overlap: bounded by one pixel's 1 / sqrt(N)), 4 of those
+                noise = 1 / np.sqrt(counts.mean() / MIRROR.photon_alpha)
+                assert abs(errors[1] - predicted) < 4 * noise, (errors[1], predicted, noise)
+            shrink = float(np.mean(np.asarray(state.radius).reshape(W, W)[centre] ** 2)) / r0**2
+    assert predicted < -0.1
+    # The disk bias goes as r^2; after 16 passes r^2 fell to `shrink` (~0.4) of r0^2, but tau still
+    # holds the early passes' blurred photons (rescaled, not removed), so the bias falls more
+    # slowly than r^2: below 3/4 of the first pass's predicted bias (which is 5 noise units off).
+    assert shrink < 0.6, shrink
+    assert abs(errors[16]) < 0.75 * abs(predicted), (errors, predicted)
+
+
+def test_render_matches_the_image_passes_for_any_chunking(small_radius):
+    # jaxrt.render runs the passes chunk by chunk (64 pixels, 4 chunks, each its own photon
+    # maps, the same photons); the image-wide passes use cells of the largest current radius
+    # instead of the initial one, so only the summation order differs: float32 rounding.
+    _, image, _ = small_radius
+    rendered = np.asarray(jaxrt.render(mirror_scene(), mirror_camera(), MIRROR))
+    np.testing.assert_allclose(rendered, image, rtol=2e-5, atol=1e-7)
+
+
+# --------------------------------------------------------------------------
+# The integrating sphere: indirect light carried by photons
+# --------------------------------------------------------------------------
+
+F_RHO, F_POWER = 0.5, 10.0
+F_DIRECT = F_RHO * F_POWER / (4 * np.pi**2)
+#: max_depth=4: photon paths light, 3 bounces: the photon term is DIRECT (rho + rho^2 + rho^3).
+FURNACE = Settings(integrator="photon", model="physical", photons=1 << 13, photon_passes=8,
+                   photon_radius=0.1, max_depth=4)
+
+
+def test_integrating_sphere_photon_term_is_the_truncated_series():
+    scene = make_scene(spheres_center=[[0.0, 0.0, 0.0]], spheres_radius=[1.0], spheres_material=[0],
+                       materials=[make_material("diffuse", (F_RHO,) * 3)], light_position=(0, 0, 0),
+                       light_power=(F_POWER,) * 3)
+    camera = jaxrt.make_camera(16, 16, position=(0.3, 0.1, -0.2))
+    *_, (k, image, state) = photon.passes(scene, camera, FURNACE, seed=2)
+    indirect = F_DIRECT * (F_RHO + F_RHO**2 + F_RHO**3)
+    # On a sphere the photons within chord distance r cover a cap of area exactly pi r^2 and the
+    # irradiance is uniform, so the estimate has no radius bias: Poisson noise alone. The disks
+    # overlap, so the mean is bounded by one pixel's 1 / sqrt(N): 4 of those on the photon term.
+    noise = 1 / np.sqrt(np.mean(state.count))
+    assert abs((image.mean() - F_DIRECT) / indirect - 1) < 4 * noise, (image.mean(), F_DIRECT + indirect, noise)
+    # and the direct part is exact: the first pass's direct sum is the same number at every pixel
+    np.testing.assert_allclose(np.asarray(state.direct.x) / k, F_DIRECT, rtol=1e-4)
+
+
+def test_photon_settings_are_checked():
+    with pytest.raises(SettingsError, match="photon_alpha"):
+        Settings(photon_alpha=1.0)
+    with pytest.raises(SettingsError, match="photons"):
+        Settings(photons=3)
+    with pytest.raises(SettingsError, match="photon_radius"):
+        Settings(photon_radius=-1.0)
+    with pytest.raises(jaxrt.scene.SceneError, match="model='physical'"):
+        jaxrt.render(mirror_scene(), mirror_camera(), MIRROR.replace(model="report"))
