@@ -370,6 +370,20 @@ def _fig29(c):
     return scene, c, SPECULAR.replace(max_bounces=20)
 
 
+#: Photon mapping (docs/photon-mapping.md): the physical model's caustics from the point light.
+PHOTONS = Settings(integrator="photon", model="physical", photons=1 << 16, photon_passes=16, max_depth=8)
+
+
+@_figure("fig29_caustics", "fig29's glass and mirror objects under its point light, physical model: "
+                           "caustics by stochastic progressive photon mapping, 16 passes of 65536 photons, black void")
+def _fig29_caustics(c):
+    scene, camera, _ = _fig29(c)
+    # No environment: the physical model would light the room through its openings with the pale
+    # void as a sky (4 pi^2 R^2 L of photons, most of them spent outside the box); the caustics
+    # are the point light's.
+    return scene.replace(void=jnp.zeros(3, jnp.float32)), camera, PHOTONS
+
+
 def _soft(jittered: bool, n: int):
     def build(c):
         return cornell_scene(area_light=(n, n, jittered)), c, SHADOWS
