@@ -115,6 +115,7 @@ nav:
       - gradients.md
       - flare-and-water.md
       - path-tracing.md
+      - photon-mapping.md
       - reliability.md
       - notebooks.md
   - Measurements:
