@@ -201,7 +201,8 @@ def _hash(cell: Array, table: int) -> Array:
 
 def trace_photons(scene, settings, intersector, table, lt, seed, index):
     """Trace pass ``index``'s photons: ``(position, direction, flux, stored)``, each ``(D - 1, P)``
-    (``D`` = :func:`depth_bound`): photon ``p``'s hit after its ``j + 1``-th bounce."""
+    (``D`` = :func:`depth_bound`): photon ``p``'s hit after its ``j + 1``-th bounce (the last
+    segment's BSDF sample is drawn and unused: one loop body for every depth)."""
     P, D = settings.photons, depth_bound(settings)
     pid = jnp.arange(P, dtype=jnp.uint32)
     key = jnp.asarray(seed, jnp.uint32) ^ jnp.uint32(PHOTON_SEED)
@@ -217,36 +218,40 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index):
     third = "rough_dielectric" in _kinds(scene)
 
     def step(j, carry):
-        o, d, beta, alive, out = carry
+        o, d, beta, alive, pos, dirs, flux, stored = carry
         srf = surface(scene, o, d, intersector.closest(scene, o, d), table)
         it = interaction(scene, srf, d, "physical")
         alive = alive & srf.hit
-        if j >= 1:  # static: the first hit is direct light, which next-event estimation gives
-            store = alive & (_max3(bsdf_eval(scene, it, srf.normal)) > 0)  # a non-delta part
-            out = out + ((srf.point, d, V3(*(jnp.where(store, c, 0.0) for c in beta)), store),)
-        if j + 1 < D:
-            v1, v2 = u(3 + 3 * j)
-            v3 = u(4 + 3 * j)[0] if third else None
-            bs = bsdf_sample(scene, it, v1, v2, v3)
-            w = bs.weight * (bs.eta * bs.eta)  # flux: undo the radiance scaling of a refraction
-            new = beta * w
-            # Russian roulette keeping the flux about constant (pbrt-v4's SPPM)
-            q = jnp.minimum(_max3(new) / jnp.maximum(_max3(beta), 1e-30), 1.0)
-            u_rr = u(5 + 3 * j)[1]
-            alive = alive & (u_rr < q) & (_max3(new) > 0)
-            beta = new * (1.0 / jnp.where(q > 0, q, 1.0))
-            side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
-            o = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
-            d = bs.direction
-        return o, d, beta, alive, out
+        # the first hit (j = 0) is direct light, which next-event estimation gives: not stored
+        store = alive & (j >= 1) & (_max3(bsdf_eval(scene, it, srf.normal)) > 0)  # a non-delta part
+        slot = jnp.maximum(j - 1, 0)
+        put = lambda full, part: jax.lax.dynamic_update_index_in_dim(  # noqa: E731
+            full, jnp.where(store, part, full[slot]), slot, 0)
+        pos = V3(*(put(a, b) for a, b in zip(pos, srf.point)))
+        dirs = V3(*(put(a, b) for a, b in zip(dirs, d)))
+        flux = V3(*(put(a, b) for a, b in zip(flux, beta)))
+        stored = put(stored, store)
+        v1, v2 = u(3 + 3 * j)
+        v3 = u(4 + 3 * j)[0] if third else None
+        bs = bsdf_sample(scene, it, v1, v2, v3)
+        w = bs.weight * (bs.eta * bs.eta)  # flux: undo the radiance scaling of a refraction
+        new = beta * w
+        # Russian roulette keeping the flux about constant (pbrt-v4's SPPM)
+        q = jnp.minimum(_max3(new) / jnp.maximum(_max3(beta), 1e-30), 1.0)
+        u_rr = u(5 + 3 * j)[1]
+        alive = alive & (u_rr < q) & (_max3(new) > 0)
+        beta = new * (1.0 / jnp.where(q > 0, q, 1.0))
+        side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
+        o = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
+        return o, bs.direction, beta, alive, pos, dirs, flux, stored
 
-    carry = (o, d, beta, alive, ())
-    for j in range(D):  # static unroll: a small bound (each depth one intersection)
-        carry = step(j, carry)
-    out = carry[4]
-    stack = lambda vs: V3(*(jnp.stack([v[k] for v in vs]) for k in range(3)))  # noqa: E731
-    return (stack([x[0] for x in out]), stack([x[1] for x in out]), stack([x[2] for x in out]),
-            jnp.stack([x[3] for x in out]))
+    zeros = jnp.zeros((max(D - 1, 1), P), jnp.float32)
+    z3 = V3(zeros, zeros, zeros)
+    carry = (o, d, beta, alive, z3, z3, z3, jnp.zeros(zeros.shape, bool))
+    # a loop, not an unrolled chain: the compiled program does not grow with max_depth
+    carry = jax.lax.fori_loop(0, D, step, carry)
+    _, _, _, _, pos, dirs, flux, stored = carry
+    return pos, dirs, V3(*(jnp.where(stored, c, 0.0) for c in flux)), stored
 
 
 def photon_map(scene, settings, intersector, table, lt, seed, index, size=None) -> PhotonMap:
