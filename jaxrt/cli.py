@@ -563,6 +563,8 @@ def _render(args) -> int:
         return _render_time_sweep(args, preset, settings)
     if settings.integrator == "path":
         return _render_progressive(args, preset, settings)
+    if settings.integrator == "photon":
+        return _render_photon(args, preset, settings)
     devices = None
     if args.devices:
         devices = jax.devices()[: args.devices]
@@ -624,6 +626,37 @@ def _render_progressive(args, preset, settings) -> int:
     seconds = time.perf_counter() - start
     print(f"{preset.name}: {preset.camera.width}x{preset.camera.height}, {last.samples} spp in {seconds:.2f} s -> {path}",
           file=sys.stderr)
+    return 0
+
+
+def _render_photon(args, preset, settings) -> int:
+    """``--integrator photon``: the photon mapper's passes over the whole image with a progress
+    bar, ``--time`` as a budget (the pass running then is finished), Ctrl-C writes the estimate
+    of the passes done (docs/photon-mapping.md)."""
+    from tqdm.auto import tqdm
+
+    from .integrators import photon
+
+    total = None if args.time is not None else settings.photon_passes
+    start = time.perf_counter()
+    last = None
+    with tqdm(total=total, unit="pass", disable=args.no_progress, desc="photon") as bar:
+        try:
+            for last in photon.passes(preset.scene, preset.camera, settings, args.seed, count=total or 0):
+                bar.update(1)
+                if args.time is not None and time.perf_counter() - start >= args.time:
+                    break
+        except KeyboardInterrupt:
+            if last is None:
+                print("jaxrt: interrupted before the first pass was finished; nothing written", file=sys.stderr)
+                return 130
+            path, _ = _write(args, last[1], {})
+            print(f"jaxrt: interrupted: the estimate of {last[0]} passes -> {path}", file=sys.stderr)
+            return 130
+    path, _ = _write(args, last[1], {})
+    seconds = time.perf_counter() - start
+    print(f"{preset.name}: {preset.camera.width}x{preset.camera.height}, {last[0]} passes of "
+          f"{settings.photons} photons in {seconds:.2f} s -> {path}", file=sys.stderr)
     return 0
 
 

@@ -484,22 +484,25 @@ _image_pass_jit = jax.jit(image_pass, static_argnames="settings")
 
 def passes(scene, camera, settings, seed=0, count: int | None = None, radius: float | None = None):
     """Yield ``(k, image (H, W, 3) NumPy, state)`` after each of ``count`` passes (default
-    ``settings.photon_passes``), one compiled pass for any count; ``radius`` (traced) replaces
+    ``settings.photon_passes``; ``0``: until the caller stops), one compiled pass for any count;
+    ``radius`` (traced) replaces
     the initial radius. The image after ``P`` passes is ``jaxrt.render``'s with
     ``photon_passes = P`` (the same photons and camera samples, up to float32 rounding)."""
     import numpy as np
 
     from ..sampling import seed_word
 
-    count = settings.photon_passes if count is None else count
+    count = settings.photon_passes if count is None else (count or None)
     state = init_state(scene, settings, camera.width * camera.height)
     if radius is not None:
         state = state._replace(radius=jnp.full_like(state.radius, radius))
     seed = seed_word(seed)
-    for k in range(count):
+    k = 0
+    while count is None or k < count:
         state = _image_pass_jit(scene, camera, settings, seed, state, np.uint32(k))
-        image = estimate(state, k + 1, settings.photons).stack()
-        yield k + 1, np.asarray(image).reshape(camera.height, camera.width, 3), state
+        k += 1
+        image = estimate(state, k, settings.photons).stack()
+        yield k, np.asarray(image).reshape(camera.height, camera.width, 3), state
 
 
 class Photon:
