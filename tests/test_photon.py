@@ -175,3 +175,46 @@ def test_photon_settings_are_checked():
         Settings(photon_radius=-1.0)
     with pytest.raises(jaxrt.scene.SceneError, match="model='physical'"):
         jaxrt.render(mirror_scene(), mirror_camera(), MIRROR.replace(model="report"))
+
+
+# --------------------------------------------------------------------------
+# Energy: a glass sphere's caustic carries the power the sphere intercepts
+# --------------------------------------------------------------------------
+
+
+def test_glass_sphere_caustic_carries_the_intercepted_power():
+    import jax
+
+    from jaxrt import emitters
+    from jaxrt.accel import make_intersector
+    from jaxrt.shading import hit_table
+
+    # A point light at distance D = 2R from a sphere of non-absorbing glass (refraction only;
+    # in a sphere the inner angle is the same at both surfaces, so no ray reflects totally),
+    # a nearly black floor under it. The sphere subtends the cone sin(a) = R / D; it intercepts
+    # P (1 - cos a) / 2, and all of it leaves downward (deviation < 100 degrees) onto the floor,
+    # where the photons of two refractions are stored (their first hit is the sphere).
+    R, D = 0.25, 0.5
+    scene = make_scene(triangles=quad(ZF), triangle_material=[0, 0], spheres_center=[[0.0, 0.0, 1.0 + D]],
+                       spheres_radius=[R], spheres_material=[1],
+                       materials=[make_material("diffuse", (0.01,) * 3), make_material("glass", ior=1.5)],
+                       light_position=(0, 0, 1.0), light_power=(POWER,) * 3)
+    settings = Settings(integrator="photon", model="physical", photons=1 << 15, max_depth=3)
+
+    @jax.jit
+    def trace(scene):
+        table = hit_table(scene)
+        intersector = make_intersector(settings.kernel, settings.method, scene)
+        return photon.trace_photons(scene, settings, intersector, table, emitters.light_table(scene, table),
+                                    np.uint32(5), np.uint32(0))
+
+    pos, _, flux, stored = trace(scene)
+    stored = np.asarray(stored)
+    power = float(np.asarray(flux.x)[stored].sum()) / settings.photons
+    f = (1 - np.sqrt(1 - (R / D) ** 2)) / 2
+    # each photon carries P; n f of n reach the sphere (binomial): relative sd sqrt((1 - f) / (n f)),
+    # about 2 % here; 4 of those
+    tol = 4 * np.sqrt((1 - f) / (settings.photons * f))
+    assert abs(power / (POWER * f) - 1) < tol, (power, POWER * f, tol)
+    # and every stored photon lies on the floor (the glass stores none: it has no non-delta part)
+    assert np.allclose(np.asarray(pos.z)[stored], ZF, atol=1e-4)
