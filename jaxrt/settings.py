@@ -168,8 +168,8 @@ class Settings:
                                 "e.g. 2/3")
         object.__setattr__(self, "photon_alpha", float(self.photon_alpha))
         if self.integrator in ("path", "photon") and self.aa.enabled:
-            raise SettingsError(f"aa: {self.aa} does not apply to the {'path tracer' if self.integrator == 'path' else 'photon mapper'}, "
-                                "which samples each pixel's "
+            who = "path tracer" if self.integrator == "path" else "photon mapper"
+            raise SettingsError(f"aa: {self.aa} does not apply to the {who}, which samples each pixel's "
                                 "area itself; use aa='none' and more spp")
         if not self.early_exit and self.max_depth < 0 and self.integrator == "path":
             raise SettingsError("max_depth: -1 (unbounded) needs early_exit=True; give a bound, e.g. max_depth=8")

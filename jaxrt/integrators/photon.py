@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import emitters
 from .._types import Array
@@ -59,7 +60,7 @@ DEFAULT_DEPTH = 10
 #: The photon streams' seed is the image seed xor this (decorrelated from the camera's).
 PHOTON_SEED = 0x5EED_F07
 #: Cell offsets of the 3 x 3 x 3 neighbourhood.
-_OFFSETS = jnp.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], jnp.int32)
+_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], np.int32)
 
 
 def depth_bound(settings) -> int:
