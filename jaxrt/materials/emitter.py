@@ -39,7 +39,7 @@ class Emitter(Material):
     def pdf(self, it: Interaction, wi: V3):
         return jnp.zeros_like(it.srf.t)
 
-    def sample(self, it: Interaction, u1, u2) -> BSDFSample:
+    def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         """A black BSDF: weight 0 (the path ends here)."""
         z = jnp.zeros_like(it.srf.t)
         return BSDFSample(it.srf.normal, V3(z, z, z), z, jnp.zeros_like(z, bool))
