@@ -314,6 +314,18 @@ def _samples(kind: str) -> bool:
     return all(getattr(m, q) is not getattr(Material, q) for q in ("sample", "eval", "pdf"))
 
 
+def physical_support(scene, settings, method: str) -> str | None:
+    """``None``, or why ``method`` (a radiance integrator: ``path``, ``photon``) cannot render the
+    scene: the report's model, or a material without the BSDF queries."""
+    if settings.model != "physical":
+        return (f"{method} computes radiance, which the report's model does not define; "
+                "use model='physical' (--model physical)")
+    for kind in _kinds(scene):
+        if not _samples(kind):
+            return f"material {kind!r} does not implement sample/eval/pdf; use another material"
+    return None
+
+
 class Path:
     """Unidirectional path tracing with next-event estimation and MIS (physical model only)."""
 
@@ -322,13 +334,7 @@ class Path:
 
     def supports(self, scene, settings) -> str | None:
         """``None``, or why the scene or settings cannot be rendered by this integrator."""
-        if settings.model != "physical":
-            return ("the path tracer computes radiance, which the report's model does not define; "
-                    "use model='physical' (--model physical)")
-        for kind in _kinds(scene):
-            if not _samples(kind):
-                return f"material {kind!r} does not implement sample/eval/pdf; use another material"
-        return None
+        return physical_support(scene, settings, "the path tracer")
 
     def radiance(self, scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
         """Colour of rays ``o + t d`` per component ``(N,)``, and :class:`Stats` if asked."""

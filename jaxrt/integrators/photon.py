@@ -51,7 +51,7 @@ from ..shading import hit_table, spawn, surface
 from ..vec import V3, cross, dot
 from . import Context, Stats
 from .local import interaction
-from .path import _kinds, _max3, _samples, bsdf_eval, bsdf_sample, dimension, next_event
+from .path import _kinds, _max3, bsdf_eval, bsdf_sample, dimension, next_event, physical_support
 
 #: Pixels whose camera pass and gather run together (a static batch, as ``path.TRACE_BATCH``).
 BATCH = 1024
@@ -514,13 +514,7 @@ class Photon:
 
     def supports(self, scene, settings) -> str | None:
         """``None``, or why the scene or settings cannot be rendered by this integrator."""
-        if settings.model != "physical":
-            return ("photon mapping computes radiance, which the report's model does not define; "
-                    "use model='physical' (--model physical)")
-        for kind in _kinds(scene):
-            if not _samples(kind):
-                return f"material {kind!r} does not implement sample/eval/pdf; use another material"
-        return None
+        return physical_support(scene, settings, "photon mapping")
 
     def radiance(self, scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
         """Colour of camera rays per component ``(N,)`` after ``settings.photon_passes`` passes."""
