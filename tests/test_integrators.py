@@ -16,8 +16,8 @@ def _render(name, **changes):
     return np.asarray(jaxrt.render(p.scene, p.camera, p.settings.replace(**changes)))
 
 
-def test_registry_lists_direct_whitted_and_path():
-    assert set(integrators.REGISTRY) == {"direct", "whitted", "path"}
+def test_registry_lists_direct_whitted_path_and_photon():
+    assert set(integrators.REGISTRY) == {"direct", "whitted", "path", "photon"}
     assert integrators.NAMES[0] == "auto"
     for integrator in integrators.REGISTRY.values():
         assert integrator.description
@@ -37,8 +37,8 @@ def test_direct_shows_only_local_terms_so_mirrors_are_black():
 
 
 def test_unknown_integrator_and_kernel_are_refused_with_the_choices():
-    with pytest.raises(jaxrt.SettingsError, match="integrator: unknown integrator 'photon'; use one of auto"):
-        jaxrt.Settings(integrator="photon")
+    with pytest.raises(jaxrt.SettingsError, match="integrator: unknown integrator 'bdpt'; use one of auto"):
+        jaxrt.Settings(integrator="bdpt")
     with pytest.raises(jaxrt.SettingsError, match="kernel: unknown kernel 'embree'; use one of auto, fast, bvh, plain"):
         jaxrt.Settings(kernel="embree")
 
