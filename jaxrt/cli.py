@@ -827,7 +827,6 @@ def _render_frames(args, preset, settings) -> int:
     import numpy as np
     from tqdm.auto import tqdm
 
-    from . import io
     from ._memory import FRAME_BATCH_PIXELS
     from .parallel import stack_cameras
 
@@ -843,14 +842,19 @@ def _render_frames(args, preset, settings) -> int:
             frames.extend(with_flare(args, f) for f in out[: len(cameras) - k])
             bar.update(min(batch, len(cameras) - k))
     seconds = time.perf_counter() - start
-    if args.out.lower().endswith(".gif"):
-        written = [io.save_animation(args.out, frames, exposure=args.exposure)]
-    else:
-        paths = io.frame_paths(args.out, len(frames))
-        written = [io.save_image(p, f, exposure=args.exposure) for p, f in zip(paths, frames)]
+    written = _write_frames(args, frames)
     print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} in {seconds:.2f} s -> "
           f"{written[0]}{' ...' if len(written) > 1 else ''}", file=sys.stderr)
     return 0
+
+
+def _write_frames(args, frames) -> list:
+    """Frames to ``args.out``: one animated GIF, or numbered files (``io.frame_paths``); the paths."""
+    from . import io
+
+    if args.out.lower().endswith(".gif"):
+        return [io.save_animation(args.out, frames, exposure=args.exposure)]
+    return [io.save_image(p, f, exposure=args.exposure) for p, f in zip(io.frame_paths(args.out, len(frames)), frames)]
 
 
 def _render_time_sweep(args, preset, settings) -> int:
@@ -858,7 +862,6 @@ def _render_time_sweep(args, preset, settings) -> int:
     import numpy as np
     from tqdm.auto import tqdm
 
-    from . import io
     from ._memory import FRAME_BATCH_PIXELS
     from .parallel import render_times
     from .scene import SceneError
@@ -880,11 +883,7 @@ def _render_time_sweep(args, preset, settings) -> int:
             frames.extend(with_flare(args, f) for f in out[: len(times) - k])
             bar.update(min(batch, len(times) - k))
     seconds = time.perf_counter() - start
-    if args.out.lower().endswith(".gif"):
-        written = [io.save_animation(args.out, frames, exposure=args.exposure)]
-    else:
-        paths = io.frame_paths(args.out, len(frames))
-        written = [io.save_image(p, f, exposure=args.exposure) for p, f in zip(paths, frames)]
+    written = _write_frames(args, frames)
     print(f"{preset.name}: {len(frames)} frames of {args.width}x{args.height} over {TIME_SWEEP_SECONDS:g} s "
           f"in {seconds:.2f} s -> {written[0]}{' ...' if len(written) > 1 else ''}", file=sys.stderr)
     return 0

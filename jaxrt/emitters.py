@@ -194,14 +194,7 @@ class AreaEmitters:
         zero = jnp.zeros_like(u1)
         p, n_light, pdf = V3(zero, zero, zero), V3(zero, zero, zero), zero
         if n_tri:
-            faces = scene.triangles.faces[jnp.minimum(prim, n_tri - 1)]
-            pts = scene.triangles.points
-            v0, v1, v2 = (V3.of(pts[faces[:, k]]) for k in range(3))
-            su = jnp.sqrt(u1)
-            b0, b1 = 1.0 - su, u2 * su
-            p = v0 * b0 + v1 * b1 + v2 * (1.0 - b0 - b1)
-            ng = cross(v2 - v0, v1 - v0)
-            n_light = ng * (1.0 / jnp.sqrt(jnp.maximum(dot(ng, ng), 1e-37)))
+            p, n_light = triangle_point(scene, prim, u1, u2)
             pdf = 1.0 / jnp.maximum(jnp.take(lt.area, prim, mode="clip"), 1e-30)  # per area, converted below
         area_pdf = jnp.ones_like(u1, bool)  # the pdf is per area (else per solid angle)
         if scene.has_spheres:
@@ -310,3 +303,17 @@ def hit_pdf(scene, lt: LightTable, x: V3, srf) -> Array:
 def environment_pdf(lt: LightTable) -> Array:
     """Light-sampling density of any direction of the environment (a scalar)."""
     return REGISTRY["environment"].pdf(lt)
+
+
+def triangle_point(scene, prim, u1, u2):
+    """A point uniform by area on triangle ``prim (B,)`` from ``u1, u2``, its unit normal on the
+    emitting side (``cross(v2 - v0, v1 - v0)``); the one sampler of area lights and photon emission."""
+    n_tri = scene.triangles.count
+    faces = scene.triangles.faces[jnp.minimum(prim, n_tri - 1)]
+    pts = scene.triangles.points
+    v0, v1, v2 = (V3.of(pts[faces[:, k]]) for k in range(3))
+    su = jnp.sqrt(u1)
+    b0, b1 = 1.0 - su, u2 * su
+    p = v0 * b0 + v1 * b1 + v2 * (1.0 - b0 - b1)
+    ng = cross(v2 - v0, v1 - v0)
+    return p, ng * (1.0 / jnp.sqrt(jnp.maximum(dot(ng, ng), 1e-37)))

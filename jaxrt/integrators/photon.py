@@ -48,7 +48,7 @@ from .._types import Array
 from ..camera import camera_rays
 from ..sampling import hash_ints, orthonormal_basis, sample_2d, uniform_sphere
 from ..shading import hit_table, spawn, surface
-from ..vec import V3, cross, dot
+from ..vec import V3, dot
 from . import Context, Stats
 from .local import interaction
 from .path import _kinds, _max3, bsdf_eval, bsdf_sample, dimension, next_event, physical_support
@@ -166,14 +166,7 @@ def emit(scene, table, lt, u_pick, u_side, u1, u2, u3, u4):
             n_tri = scene.triangles.count
             o, n = z3, z3
             if n_tri:
-                faces = scene.triangles.faces[jnp.minimum(prim, n_tri - 1)]
-                pts = scene.triangles.points
-                v0, v1, v2 = (V3.of(pts[faces[:, k]]) for k in range(3))
-                su = jnp.sqrt(u3)
-                b0, b1 = 1.0 - su, u4 * su
-                o = v0 * b0 + v1 * b1 + v2 * (1.0 - b0 - b1)
-                ng = cross(v2 - v0, v1 - v0)  # the emitting side, as jaxrt.emitters
-                n = ng * (1.0 / jnp.sqrt(jnp.maximum(dot(ng, ng), 1e-37)))
+                o, n = emitters.triangle_point(scene, prim, u3, u4)
             if scene.has_spheres:
                 j = jnp.clip(prim - n_tri, 0, scene.spheres.count - 1)
                 c, r = V3.of(scene.spheres.center[j]), scene.spheres.radius[j]
