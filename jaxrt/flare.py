@@ -326,9 +326,11 @@ def _kernels(blades, rotation, airy_radius, halo_radius, halo_width, ghost_radiu
         grid[np.ix_(idx_y, idx_x)] = kernel
         return np.fft.rfft2(grid, axes=(0, 1)).astype(np.complex64)
 
-    f32 = lambda a: jnp.asarray(np.ascontiguousarray(a, np.float32))  # noqa: E731
+    # NumPy, not device arrays: this cache outlives any trace, and a jnp array made while the first
+    # caller was being traced under jit would be that trace's tracer (leaked into the next call).
+    f32 = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
     return Kernels(
-        star=jnp.asarray(spectrum(star)), halo=jnp.asarray(spectrum(halo)), disk=jnp.asarray(spectrum(disk)),
+        star=spectrum(star), halo=spectrum(halo), disk=spectrum(disk),
         w_star=f32(_box_normaliser(star, height, width)), w_halo=f32(_box_normaliser(halo, height, width)),
         w_disk=f32(_box_normaliser(disk, height, width)), shape=shape, radius=radius,
         star_kernel=star, halo_kernel=halo,
