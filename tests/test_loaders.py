@@ -231,8 +231,16 @@ def _bad(tmp_path, body, **params):
     ('<include filename="bad.xml"/>', 2, ["itself", "cycle"]),
     ('<shape type="cube">', 3, ["well-formed"]),
     ('<include filename="lights.xml"/>\n<emitter type="point"/>', 3, ["second point emitter"]),
-    ('<shape type="cube"><bsdf type="conductor"><string name="material" value="Au"/></bsdf></shape>', 2,
-     ["Au", "specular_reflectance"]),
+    ('<shape type="cube"><bsdf type="conductor"><string name="material" value="Unobtainium"/></bsdf></shape>', 2,
+     ["Unobtainium", "gold", "eta and k"]),
+    ('<shape type="cube"><bsdf type="roughconductor"><float name="alpha_u" value="0.1"/></bsdf></shape>', 2,
+     ["isotropic", "alpha"]),
+    ('<shape type="cube"><bsdf type="roughdielectric"><float name="alpha" value="2"/></bsdf></shape>', 2,
+     ["alpha 2.0", "[0, 1]"]),
+    ('<shape type="cube"><bsdf type="plastic"><boolean name="nonlinear" value="true"/></bsdf></shape>', 2,
+     ["nonlinear", "false"]),
+    ('<shape type="cube"><bsdf type="conductor"><rgb name="eta" value="0.2"/></bsdf></shape>', 2,
+     ["both eta and k"]),
 ])
 def test_bad_files_name_the_line_and_the_fix(tmp_path, body, line, words):
     message = _bad(tmp_path, body)
@@ -274,3 +282,62 @@ def test_a_mesh_file_without_normals_is_smooth_as_in_mitsuba(tmp_path):
 def test_bad_numbers_name_the_shape(tmp_path):
     message = _bad(tmp_path, '<shape type="cube">\n<transform name="to_world"><scale value="1e39"/></transform></shape>')
     assert "bad.xml:2" in message and 'shape type="cube"' in message and "float32" in message, message
+
+
+def test_mitsuba_metals_rough_surfaces_and_plastic_map_onto_the_physical_kinds(tmp_path):
+    """Each Mitsuba BSDF becomes the jaxrt kind with the same model and parameters
+    (docs/materials.md): named metals take the same RGB eta and k as ``metal=``,
+    IOR names their numbers, Mitsuba's defaults (alpha 0.1, polypropylene) apply."""
+    from jaxrt.materials.metals import METALS
+
+    body = """
+    <shape type="cube" id="a"><bsdf type="conductor"><string name="material" value="Au"/></bsdf></shape>
+    <shape type="cube" id="b"><bsdf type="roughconductor"><string name="distribution" value="ggx"/>
+        <float name="alpha" value="0.3"/><rgb name="eta" value="0.2, 0.9, 1.1"/><rgb name="k" value="3.9, 2.4, 2.1"/>
+        <rgb name="specular_reflectance" value="0.5"/></bsdf></shape>
+    <shape type="cube" id="c"><bsdf type="roughdielectric"><string name="distribution" value="ggx"/>
+        <string name="int_ior" value="water"/></bsdf></shape>
+    <shape type="cube" id="d"><bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.1, 0.2, 0.3"/></bsdf></shape>
+    <shape type="cube" id="e"><bsdf type="conductor"/></shape>
+    """
+    path = _write(tmp_path, "metals.xml", f'<scene version="3.0.0">{body}</scene>')
+    m = load_scene(path).scene.materials
+    row = {k: i for i, k in enumerate(m.kinds)}
+    assert set(row) >= {"conductor", "rough_conductor", "rough_dielectric", "plastic", "mirror"}
+    p = {n: np.asarray(v) for n, v in m.params.items()}
+    np.testing.assert_allclose(p["eta"][row["conductor"]], METALS["gold"]["eta"], rtol=1e-6)
+    np.testing.assert_allclose(p["k"][row["conductor"]], METALS["gold"]["k"], rtol=1e-6)
+    rc = row["rough_conductor"]
+    np.testing.assert_allclose([p["alpha"][rc], *p["eta"][rc], *p["specular"][rc]],
+                               [0.3, 0.2, 0.9, 1.1, 0.5, 0.5, 0.5], rtol=1e-6)
+    rd = row["rough_dielectric"]
+    np.testing.assert_allclose([p["ior"][rd], p["alpha"][rd]], [1.3330 / 1.000277, 0.1], rtol=1e-6)
+    np.testing.assert_allclose([*p["albedo"][row["plastic"]], p["ior"][row["plastic"]]],
+                               [0.1, 0.2, 0.3, 1.49 / 1.000277], rtol=1e-6)
+
+
+def test_beckmann_is_rendered_as_ggx_with_a_warning(tmp_path):
+    path = _write(tmp_path, "beck.xml", '<scene version="3.0.0"><shape type="cube">'
+                  '<bsdf type="roughconductor"><string name="material" value="Cu"/></bsdf></shape></scene>')
+    with pytest.warns(UserWarning, match=r"beck.xml:1.*Beckmann.*GGX.*distribution"):
+        m = load_scene(path).scene.materials
+    assert "rough_conductor" in m.kinds
+
+
+@pytest.mark.parametrize("kind, params", [
+    ("conductor", dict(metal="gold")),
+    ("rough_conductor", dict(metal="copper", alpha=0.25, specular=(0.9, 0.8, 0.7))),
+    ("rough_dielectric", dict(ior=1.33, alpha=0.2)),
+    ("plastic", dict(albedo=(0.2, 0.4, 0.6), ior=1.6)),
+    ("dielectric", dict(ior=1.7)),
+])
+def test_physical_kinds_export_and_load_back(tmp_path, kind, params):
+    import dataclasses
+
+    from jaxrt.scene import make_material
+
+    p = jaxrt.get_preset("cornell-path", 8, 8)
+    scene = jaxrt.cornell_scene(area_light=(1, 1, False), materials={"tall block": make_material(kind, **params)})
+    p = dataclasses.replace(p, scene=scene)
+    assert kind in scene.materials.kinds
+    _same_scene(p, load_scene(export_scene(p, tmp_path / "x.xml")[0]))

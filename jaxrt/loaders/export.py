@@ -50,7 +50,36 @@ def _bsdf(parent, row: dict, ident: str):
         _el(b, "float", name="int_ior", value=_num(row["ior"]))
         _el(b, "float", name="ext_ior", value="1")
         return dict(kind="glass_fresnel", albedo=[1.0, 1.0, 1.0], ior=float(np.float32(row["ior"])))
+    if kind in ("dielectric", "rough_dielectric"):
+        b = _el(parent, "bsdf", type="dielectric" if kind == "dielectric" else "roughdielectric", id=ident)
+        _el(b, "float", name="int_ior", value=_num(row["ior"]))
+        _el(b, "float", name="ext_ior", value="1")
+        back = dict(kind=kind, ior=float(np.float32(row["ior"])))
+        if kind == "dielectric":  # a smooth Mitsuba dielectric reads back as the report's Fresnel glass
+            back = dict(kind="glass_fresnel", albedo=[1.0, 1.0, 1.0], ior=back["ior"])
+        else:
+            _el(b, "string", name="distribution", value="ggx")
+            _el(b, "float", name="alpha", value=_num(row["alpha"]))
+            back["alpha"] = float(np.float32(row["alpha"]))
+        return back
     two = _el(parent, "bsdf", type="twosided", id=ident)
+    if kind in ("conductor", "rough_conductor"):
+        b = _el(two, "bsdf", type="conductor" if kind == "conductor" else "roughconductor")
+        _el(b, "rgb", name="eta", value=_vec(row["eta"]))
+        _el(b, "rgb", name="k", value=_vec(row["k"]))
+        _el(b, "rgb", name="specular_reflectance", value=_vec(row["specular"]))
+        back = dict(kind=kind, eta=list(row["eta"]), k=list(row["k"]), specular=list(row["specular"]))
+        if kind == "rough_conductor":
+            _el(b, "string", name="distribution", value="ggx")
+            _el(b, "float", name="alpha", value=_num(row["alpha"]))
+            back["alpha"] = float(np.float32(row["alpha"]))
+        return back
+    if kind == "plastic":
+        b = _el(two, "bsdf", type="plastic")
+        _el(b, "rgb", name="diffuse_reflectance", value=_vec(albedo))
+        _el(b, "float", name="int_ior", value=_num(row["ior"]))
+        _el(b, "float", name="ext_ior", value="1")
+        return dict(kind="plastic", albedo=albedo, ior=float(np.float32(row["ior"])))
     if kind == "mirror":
         b = _el(two, "bsdf", type="conductor")
         _el(b, "string", name="material", value="none")

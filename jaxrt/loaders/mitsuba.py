@@ -53,7 +53,8 @@ NAMED_IOR = {
 #: The plugins jaxrt reads, by category (the XML tag), and what each becomes.
 SUPPORTED = {
     "shape": ("obj", "ply", "rectangle", "cube", "sphere", "disk"),
-    "bsdf": ("diffuse", "conductor", "dielectric", "twosided", "blendbsdf"),
+    "bsdf": ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "twosided",
+             "blendbsdf"),
     "emitter": ("point", "area", "constant"),
     "sensor": ("perspective",),
     "film": ("hdrfilm",),
@@ -438,8 +439,11 @@ READS = {
     ("shape", "disk"): ("to_world", "flip_normals"),
     ("shape", "sphere"): ("center", "radius", "to_world", "flip_normals"),
     ("bsdf", "diffuse"): ("reflectance",),
-    ("bsdf", "conductor"): ("material", "specular_reflectance"),
+    ("bsdf", "conductor"): ("material", "eta", "k", "specular_reflectance"),
+    ("bsdf", "roughconductor"): ("material", "eta", "k", "specular_reflectance", "alpha", "distribution"),
     ("bsdf", "dielectric"): ("int_ior", "ext_ior"),
+    ("bsdf", "roughdielectric"): ("int_ior", "ext_ior", "alpha", "distribution"),
+    ("bsdf", "plastic"): ("diffuse_reflectance", "int_ior", "ext_ior", "nonlinear"),
     ("bsdf", "blendbsdf"): ("weight",),
     ("emitter", "point"): ("position", "intensity", "to_world"),
     ("emitter", "area"): ("radiance",),
@@ -471,6 +475,61 @@ def _ior(props: _Props, name, default):
                                  f"{', '.join(sorted(NAMED_IOR))}")
         return NAMED_IOR[text]
     return default
+
+
+def _alpha(p: Plugin, props: _Props) -> float:
+    """A rough BSDF's GGX alpha: Mitsuba's ``alpha`` (default 0.1), isotropic, GGX or Beckmann's alpha."""
+    for name in ("alpha_u", "alpha_v"):
+        if name in p.props:
+            raise SceneFileError(f"{p.props[name][1]}: jaxrt's microfacets are isotropic; give one "
+                                 "alpha instead of alpha_u and alpha_v")
+    distribution = props.get("distribution", "str", "beckmann")
+    if distribution not in ("ggx", "beckmann"):
+        raise SceneFileError(f"{p.props['distribution'][1]}: unknown distribution {distribution!r}; use ggx")
+    if distribution == "beckmann":
+        # Mitsuba's default. The two agree closely at the same alpha for small roughness; jaxrt
+        # samples GGX only, so say so rather than refuse every file that leaves the default.
+        where = p.props["distribution"][1] if "distribution" in p.props else p.where
+        warnings.warn(f"{where}: {p.type} with the Beckmann distribution (Mitsuba's default); jaxrt "
+                      "renders GGX of the same alpha. Write <string name=\"distribution\" value=\"ggx\"/> "
+                      "to match Mitsuba exactly", stacklevel=4)
+    alpha = float(props.get("alpha", "float", 0.1))
+    if not 0.0 <= alpha <= 1.0:
+        raise SceneFileError(f"{p.props['alpha'][1]}: alpha {alpha} of {p.type}; give a roughness in [0, 1]")
+    return alpha
+
+
+def _conductor(p: Plugin, props: _Props) -> dict:
+    """``conductor`` / ``roughconductor``: a named metal (``material``) or ``eta`` and ``k``.
+
+    A smooth conductor with ``material="none"`` (Mitsuba's default: reflectance 1
+    at every angle) and no ``eta``/``k`` is jaxrt's ``mirror`` (coloured by
+    ``specular_reflectance``), which every integrator shades; any other is the
+    physical ``conductor`` / ``rough_conductor`` (path and photon integrators).
+    """
+    from ..materials.metals import METALS
+
+    material = props.get("material", "str", None)
+    eta, k = props.get("eta", "rgb", None), props.get("k", "rgb", None)
+    if material is not None and (eta is not None or k is not None):
+        raise SceneFileError(f"{p.props['material'][1]}: {p.type} has both material and eta/k; give one")
+    if (eta is None) != (k is None):
+        raise SceneFileError(f"{p.label()}: give both eta and k (or a material name)")
+    specular = props.get("specular_reflectance", "rgb", np.ones(3))
+    rough = p.type == "roughconductor"
+    if eta is None:
+        name = material or "none"
+        if name not in METALS:
+            raise SceneFileError(f"{p.props['material'][1]}: unknown conductor material {name!r}; jaxrt has "
+                                 f"{', '.join(sorted(METALS))} (or give eta and k as rgb)")
+        if name == "none" and not rough:
+            return dict(kind="mirror", albedo=specular.tolist())
+        eta, k = np.asarray(METALS[name]["eta"]), np.asarray(METALS[name]["k"])
+    row = dict(kind="rough_conductor" if rough else "conductor", eta=np.asarray(eta, float).tolist(),
+               k=np.asarray(k, float).tolist(), specular=specular.tolist())
+    if rough:
+        row["alpha"] = _alpha(p, props)
+    return row
 
 
 class _Builder:
@@ -576,16 +635,22 @@ class _Builder:
         inner = [self._resolve(o) for o in p.objects]
         if p.type == "diffuse":
             row = dict(kind="diffuse", albedo=props.get("reflectance", "rgb", np.full(3, 0.5)).tolist())
-        elif p.type == "conductor":
-            material = props.get("material", "str", "none")
-            if material != "none":
-                raise SceneFileError(f"{p.props['material'][1]}: conductor material {material!r}; jaxrt's mirror "
-                                     "has a colour, not a metal's spectra: use material=\"none\" and "
-                                     "specular_reflectance")
-            row = dict(kind="mirror", albedo=props.get("specular_reflectance", "rgb", np.ones(3)).tolist())
+        elif p.type in ("conductor", "roughconductor"):
+            row = _conductor(p, props)
         elif p.type == "dielectric":
             int_ior, ext_ior = _ior(props, "int_ior", NAMED_IOR["bk7"]), _ior(props, "ext_ior", NAMED_IOR["air"])
             row = dict(kind="glass_fresnel", albedo=[1.0, 1.0, 1.0], ior=int_ior / ext_ior)
+        elif p.type == "roughdielectric":
+            int_ior, ext_ior = _ior(props, "int_ior", NAMED_IOR["bk7"]), _ior(props, "ext_ior", NAMED_IOR["air"])
+            row = dict(kind="rough_dielectric", ior=int_ior / ext_ior, alpha=_alpha(p, props))
+        elif p.type == "plastic":
+            if props.get("nonlinear", "bool", False):
+                raise SceneFileError(f"{p.props['nonlinear'][1]}: jaxrt's plastic is Mitsuba's linear one; "
+                                     "remove nonlinear or set it to false")
+            int_ior = _ior(props, "int_ior", NAMED_IOR["polypropylene"])
+            ext_ior = _ior(props, "ext_ior", NAMED_IOR["air"])
+            row = dict(kind="plastic", albedo=props.get("diffuse_reflectance", "rgb", np.full(3, 0.5)).tolist(),
+                       ior=int_ior / ext_ior)
         elif p.type == "twosided":  # jaxrt's surfaces are two-sided already
             if len(inner) != 1:
                 raise SceneFileError(f"{p.label()} with {len(inner)} BSDFs; jaxrt shades both sides alike: "
