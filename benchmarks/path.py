@@ -104,6 +104,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--write-reference", default=None, metavar="FILE.npz")
     ap.add_argument("--accuracy-only", action="store_true", help="skip the timing rows (no lock needed)")
+    ap.add_argument("--plot", default=None, metavar="FILE.png", help="write the RMSE-against-time plot")
     args = ap.parse_args()
 
     import drjit as dr
@@ -151,6 +152,7 @@ def main() -> None:
               f"(standard error {rel_se:.4%}); pixels beyond 3 standard errors {np.mean(np.abs(z) > 3):.2%} "
               f"(0.27 % expected)\n")
 
+        _lanes(p, settings, curve)
         if args.accuracy_only:
             return
         # Time against error: Mitsuba at 4, 16, 64 spp (alternating rounds, medians).
@@ -169,6 +171,8 @@ def main() -> None:
         for spp, secs, err in curve:
             if spp in (4, 16, 64) or spp == curve[-1][0]:
                 print(f"| jaxrt path | {spp} | {secs:.3f} | {err:.5f} |")
+        if args.plot:
+            _plot(args.plot, curve, m_rows, args.size)
         target = np.median([b for _, b in m_rows[64]])
         m_time = np.median([a for a, _ in m_rows[64]])
         reached = [secs for _, secs, err in curve if err <= target]
@@ -178,6 +182,71 @@ def main() -> None:
         else:
             print(f"\nMitsuba 64 spp: RMSE {target:.5f} in {m_time:.3f} s; jaxrt did not reach it in "
                   f"{curve[-1][1]:.3f} s ({curve[-1][0]} spp, RMSE {curve[-1][2]:.5f})")
+
+
+def _lanes(p, settings, curve):
+    """Rays per second and the share of lanes doing useful work at each depth.
+
+    One 1-spp frame with the integrator's per-pixel stats: ``depth`` is the
+    deepest segment a path traced (0: the camera ray only). At depth ``d`` a
+    chunk extends its ``n_d`` live paths in ``ceil(n_d / TRACE_BATCH)``
+    batches of ``TRACE_BATCH`` lanes; useful lanes are ``n_d`` of those.
+    Each segment is one closest-hit ray and (at a non-delta hit) one shadow
+    ray, so rays/s counts segments twice, an upper bound.
+    """
+    import math
+
+    import jax
+
+    from jaxrt.integrators.path import TRACE_BATCH
+    from jaxrt.render import CHUNK_ALIGN, render_pixels
+
+    one = settings.replace(spp=1)
+    n = p.camera.width * p.camera.height
+    step = max(CHUNK_ALIGN, one.chunk_size // CHUNK_ALIGN * CHUNK_ALIGN)
+    n_chunks = math.ceil(n / step)
+    chunk = -(-math.ceil(n / n_chunks) // CHUNK_ALIGN) * CHUNK_ALIGN
+    fn = jax.jit(lambda ids: render_pixels(p.scene, p.camera, one, ids, 0, return_stats=True)[1])
+    depth = np.concatenate([np.asarray(fn(np.arange(a, min(a + chunk, n), dtype=np.int32)).depth)
+                            for a in range(0, n, chunk)])
+    segments = int((depth + 1).sum())
+    print(f"1-spp frame: {segments:,} segments over {n:,} paths ({segments / n:.2f} per path), "
+          f"deepest {depth.max()}")
+    print("| depth | live paths | batches | useful lanes |\n|---|---|---|---|")
+    useful = lanes = 0
+    for d in range(int(depth.max()) + 1):
+        live = [int((depth[a:a + chunk] >= d).sum()) for a in range(0, n, chunk)]
+        batches = sum(-(-k // TRACE_BATCH) for k in live)
+        useful, lanes = useful + sum(live), lanes + batches * TRACE_BATCH
+        print(f"| {d} | {sum(live):,} | {batches} | {sum(live) / max(batches * TRACE_BATCH, 1):.1%} |")
+    print(f"all depths: {useful / lanes:.1%} of lanes useful")
+    spp_done, secs, _ = curve[-1]
+    per_spp = secs / spp_done
+    print(f"rays/s at {spp_done} spp: {segments / per_spp / 1e6:.2f} M segments/s "
+          f"({2 * segments / per_spp / 1e6:.2f} M rays/s counting a shadow ray per segment)\n")
+
+
+def _plot(path, curve, m_rows, size):
+    """RMSE against wall time (log-log): jaxrt after each pass, Mitsuba's medians at 4, 16, 64 spp."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    ax.loglog([c[1] for c in curve], [c[2] for c in curve], "o-", ms=3, label="jaxrt path (after each pass)")
+    m = [(spp, np.median([a for a, _ in r]), np.median([b for _, b in r])) for spp, r in m_rows.items()]
+    ax.loglog([x[1] for x in m], [x[2] for x in m], "s--", label="Mitsuba 3 path (llvm_ad_rgb)")
+    for spp, t, e in m:
+        ax.annotate(f"{spp} spp", (t, e), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    ax.set_xlabel("wall time, compile excluded (s)")
+    ax.set_ylabel("RMSE against the converged reference")
+    ax.set_title(f"cornell-path {size}x{size}, max depth 8")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
