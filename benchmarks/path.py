@@ -155,15 +155,27 @@ def main() -> None:
         _lanes(p, settings, curve)
         if args.accuracy_only:
             return
-        # Time against error: Mitsuba at 4, 16, 64 spp (alternating rounds, medians).
+        # Time against error, alternating: each round renders Mitsuba at 4, 16 and 64 spp, then
+        # jaxrt's passes (the same seeds, so the same RMSE after each pass); medians over rounds.
         m_rows = {}
         for spp in (4, 16, 64):
             mi.render(mscene, spp=spp, seed=1)  # warm-up (its kernels compile)
+        j_times = []
         for r in range(args.rounds):
             for spp in (4, 16, 64):
                 t = time.perf_counter()
                 img = np.asarray(mi.render(mscene, spp=spp, seed=r + 2), np.float64)[..., :3]
                 m_rows.setdefault(spp, []).append((time.perf_counter() - t, np.sqrt(np.mean((img - ref) ** 2))))
+            t0, times = time.perf_counter(), []
+            for k in range(n_pass):
+                np.asarray(_pass_jit(p.scene, p.camera, settings, seed, np.uint32(k)))
+                times.append(time.perf_counter() - t0)
+            j_times.append(times)
+            print(f"round {r + 1}: Mitsuba 64 spp {m_rows[64][-1][0]:.3f} s, jaxrt {n_pass * args.pass_spp} spp "
+                  f"{times[-1]:.3f} s; load average {os.getloadavg()[0]:.1f}")
+        curve = [(spp, float(np.median([tt[k] for tt in j_times])), err)
+                 for k, (spp, _, err) in enumerate(curve)]
+        print(f"\n{args.rounds} rounds; times are medians over rounds\n")
         print("| renderer | spp | time (s) | RMSE |\n|---|---|---|---|")
         for spp, rows in m_rows.items():
             print(f"| Mitsuba path | {spp} | {np.median([a for a, _ in rows]):.3f} | "

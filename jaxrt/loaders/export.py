@@ -197,7 +197,11 @@ def export_scene(preset, path, *, spp: int | None = None) -> list[str]:
     # The integrator Mitsuba runs: direct light, or paths as deep as jaxrt's bounces.
     from .. import materials as registry
 
-    if any(registry.get(k).continues for k in mats.kinds):
+    if settings.integrator in ("path", "photon"):  # Mitsuba has no photon mapper: its path tracer
+        integ = _el(root, "integrator", type="path")
+        _el(integ, "integer", name="max_depth", value=settings.max_depth)
+        _el(integ, "integer", name="rr_depth", value=settings.rr_depth)
+    elif any(registry.get(k).continues for k in mats.kinds):
         integ = _el(root, "integrator", type="path")
         _el(integ, "integer", name="max_depth", value=settings.max_bounces + 1)
     else:

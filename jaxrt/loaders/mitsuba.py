@@ -451,7 +451,7 @@ READS = {
     ("sensor", "perspective"): ("fov", "fov_axis", "to_world"),
     ("film", "hdrfilm"): ("width", "height"),
     ("integrator", "direct"): (),
-    ("integrator", "path"): ("max_depth",),
+    ("integrator", "path"): ("max_depth", "rr_depth"),
 }
 #: Accepted and without effect in jaxrt (documented in docs/scene-files.md).
 IGNORED = {
@@ -459,7 +459,7 @@ IGNORED = {
     "film": ("pixel_format", "component_format", "file_format", "sample_border", "banner"),
     "sampler": ("seed",),
     "rfilter": ("stddev", "radius"),
-    "integrator": ("emitter_samples", "bsdf_samples", "shading_samples", "rr_depth", "hide_emitters"),
+    "integrator": ("emitter_samples", "bsdf_samples", "shading_samples", "hide_emitters"),
     "emitter": ("scale",),
 }
 
@@ -899,6 +899,8 @@ class _Builder:
                 changes["max_bounces"] = 10 if depth < 0 else max(depth - 1, 0)
                 if "path" in integrators.REGISTRY:
                     changes["integrator"] = "path"
+                    changes["max_depth"] = depth
+                    changes["rr_depth"] = props.get("rr_depth", "int", 5)
                 else:
                     warnings.warn(f"{p.where}: jaxrt has no path tracer here; rendering with 'auto' (direct "
                                   "light, plus mirror and glass bounces)", stacklevel=3)
