@@ -341,3 +341,32 @@ def test_physical_kinds_export_and_load_back(tmp_path, kind, params):
     p = dataclasses.replace(p, scene=scene)
     assert kind in scene.materials.kinds
     _same_scene(p, load_scene(export_scene(p, tmp_path / "x.xml")[0]))
+
+
+def test_area_emitters_keep_their_radiance_for_the_path_tracer(tmp_path):
+    """A file's area emitter of radiance L is a surface emitting L (what ``path`` and ``photon``
+    see, as Mitsuba does) and, for the report's grid, a light of power 4 pi A L. Exported,
+    a path-traced scene writes its emitter's own radiance, P / (pi A)."""
+    import xml.etree.ElementTree as ET
+
+    body = """<shape type="rectangle"><transform name="to_world"><scale x="0.5" y="0.25"/></transform>
+        <emitter type="area"><rgb name="radiance" value="5, 4, 3"/></emitter></shape>
+        <integrator type="path"><integer name="max_depth" value="6"/><integer name="rr_depth" value="3"/></integrator>"""
+    path = _write(tmp_path, "area.xml", f'<scene version="3.0.0">{body}</scene>')
+    p = load_scene(path)
+    m = p.scene.materials
+    row = m.kinds.index("emitter")
+    np.testing.assert_allclose(np.asarray(m.params["radiance"][row]), [5, 4, 3], rtol=1e-7)
+    area = 1.0 * 0.5  # Mitsuba's rectangle is [-1, 1]^2, scaled by 0.5 x 0.25
+    np.testing.assert_allclose(np.asarray(p.scene.area_light.power), 4 * np.pi * area * np.array([5, 4, 3]), rtol=1e-6)
+    assert (p.settings.integrator, p.settings.max_depth, p.settings.rr_depth) == ("path", 6, 3)
+
+    q = jaxrt.get_preset("cornell-path", 8, 8)
+    xml = ET.parse(export_scene(q, tmp_path / "cp.xml")[0]).getroot()
+    written = [e.find("rgb").get("value") for e in xml.iter("emitter") if e.get("type") == "area"]
+    row = q.scene.materials.kinds.index("emitter")
+    np.testing.assert_allclose([float(v) for v in written[0].split(",")],
+                               np.asarray(q.scene.materials.params["radiance"][row]), rtol=1e-6)
+    integrator = xml.find("integrator")
+    assert integrator.get("type") == "path"
+    assert {i.get("name"): int(i.get("value")) for i in integrator} == {"max_depth": 8, "rr_depth": 5}

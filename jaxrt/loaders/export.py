@@ -250,8 +250,17 @@ def export_scene(preset, path, *, spp: int | None = None) -> list[str]:
         _el(shape, "ref", id=f"mat{row}")
         if mats.kinds[row] == "emitter" and area is not None:
             e = _el(shape, "emitter", type="area")
-            size = float(np.linalg.norm(np.cross(np.asarray(area.edge_u, np.float64), np.asarray(area.edge_v, np.float64))))
-            _el(e, "rgb", name="radiance", value=_exact(np.asarray(area.power, np.float64) / (4 * np.pi * size)))
+            if settings.integrator in ("path", "photon"):
+                # These integrators see the emitting surface itself: its own radiance (P / (pi A),
+                # a one-sided Lambertian emitter of the light's power), which Mitsuba's area emitter is.
+                radiance = np.asarray(mats.params["radiance"][row], np.float64)
+            else:
+                # The others light with the report's grid of isotropic points (power P): the
+                # radiance whose emitter sends the same intensity straight down, P / (4 pi A).
+                size = float(np.linalg.norm(np.cross(np.asarray(area.edge_u, np.float64),
+                                                     np.asarray(area.edge_v, np.float64))))
+                radiance = np.asarray(area.power, np.float64) / (4 * np.pi * size)
+            _el(e, "rgb", name="radiance", value=_exact(radiance))
 
     sph = scene.spheres
     for c, r, row in zip(np.asarray(sph.center), np.asarray(sph.radius), np.asarray(sph.material)):

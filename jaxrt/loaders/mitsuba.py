@@ -783,7 +783,8 @@ class _Builder:
         self.area = (e.where, corner, eu, ev, 4 * np.pi * area * radiance)
         if self.rows[row].get("kind") == "emitter":  # the file's own row (jaxrt_bsdf_...)
             return row
-        self.rows.append(dict(kind="emitter", albedo=[1.0, 1.0, 1.0]))
+        # The surface emits the file's radiance: what the path and photon integrators see.
+        self.rows.append(dict(kind="emitter", albedo=[1.0, 1.0, 1.0], radiance=radiance.tolist()))
         return len(self.rows) - 1
 
     def _emitter(self, p: Plugin):
