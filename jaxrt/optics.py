@@ -163,8 +163,8 @@ def fresnel_conductor(cos_i: Scalar, eta: Scalar, k: Scalar) -> Scalar:
     s2 = 1.0 - c2
     e2, k2 = eta * eta, k * k
     t0 = e2 - k2 - s2
-    a2b2 = jnp.sqrt(t0 * t0 + 4.0 * e2 * k2)
-    a = jnp.sqrt(jnp.maximum(0.5 * (a2b2 + t0), 0.0))
+    a2b2 = sqrt_positive(t0 * t0 + 4.0 * e2 * k2)
+    a = sqrt_positive(0.5 * (a2b2 + t0))
     t1 = a2b2 + c2
     t2 = 2.0 * a * c
     def ratio(num, den):  # 0/0 only for eta = k = 0 at normal incidence: a perfect reflector

@@ -109,6 +109,81 @@ def test_gradients_of_smooth_parameters_match_central_differences(integrator):
     assert check_against_differences(loss, params, entries) == len(entries)
 
 
+def test_path_gradients_of_smooth_parameters_match_central_differences():
+    """The path tracer's estimate for fixed random numbers is a smooth function of the
+    parameters: each sample's numbers are keyed by (seed, pixel, sample, dimension), not by
+    the scene, so sampled directions move smoothly with the normals. Russian roulette (a
+    step in the throughput) is kept out with ``rr_depth`` beyond ``max_depth``;
+    ``early_exit=False`` and ``compact=0`` give the fixed trip count reverse mode needs.
+    Diffuse surfaces only: a rough metal triples this program's compile; roughness is
+    checked at the BSDF below."""
+    scene, camera = small_scene()
+    scene = scene.replace(materials=scene.materials.replace(kinds=("diffuse",) * 4))  # the glass sphere: diffuse
+    settings = jaxrt.Settings(integrator="path", model="physical", gradients="interior", max_depth=3,
+                              rr_depth=100, early_exit=False, compact=0, spp=1, kernel="plain")
+    weight = jnp.linspace(0.5, 1.5, W * H * 3).reshape(H, W, 3)
+
+    def loss(p):
+        s, c = apply(scene, camera, p)
+        return jnp.sum(jaxrt.render_image(s, c, settings) * weight)
+
+    entries = [("albedo", (0, 0)), ("albedo", (1, 1)), ("albedo", (3, 2)), ("light_position", (0,)),
+               ("light_position", (2,)), ("light_power", (1,)), ("centre", (0, 0)), ("centre", (1, 0)),
+               ("camera_position", (0,)), ("focal", ())]
+    assert check_against_differences(loss, parameters(scene, camera), entries) == len(entries)
+
+
+@pytest.mark.parametrize("kind, params", [("rough_conductor", dict(metal="gold")),
+                                          ("rough_dielectric", dict(ior=1.5))])
+def test_roughness_gradients_of_sampling_and_eval_match_central_differences(kind, params):
+    """d/d alpha of a rough BSDF's sampled weight and direction (fixed random numbers) and of
+    ``eval``, in float64, over directions from normal incidence (where the visible-normal
+    sampler's frame is degenerate) to grazing: finite everywhere (a sqrt at 0 gave NaN) and
+    equal to central differences."""
+    from jaxrt import materials, optics
+    from jaxrt.shading import Surface
+    from jaxrt.vec import V3, face_forward
+
+    m = materials.get(kind)
+    regular = 64
+    theta = np.linspace(0.0, np.radians(85.0), regular)
+    # Then two lanes a bounce loop also passes: a dead lane's zero direction and one parallel
+    # to the surface. Their values are masked downstream, but a NaN in their gradient is not
+    # (0 * NaN): it made d(image)/d(alpha) NaN through the path integrator.
+    dirs = np.concatenate([np.stack([-np.sin(theta), 0 * theta, -np.cos(theta)], 1), [[0, 0, 0], [-1, 0, 0]]])
+    n_dirs = len(dirs)
+    d = V3(*(jnp.asarray(dirs[:, k]) for k in range(3)))  # towards the plane
+    u = jax.random.uniform(jax.random.key(1), (3, n_dirs), jnp.float64)
+    w = np.stack([np.sin(theta[::-1]) * 0.6, np.sin(theta[::-1]) * 0.3, np.cos(theta[::-1])], 1)
+    w = np.concatenate([w / np.linalg.norm(w, axis=1, keepdims=True), [[0, 0, 1], [0, 0, 1]]])
+    wi = V3(*(jnp.asarray(w[:, k]) for k in range(3)))
+    base = f64(jaxrt.make_scene(triangles=[[[0, 0, 0], [1, 0, 0], [0, 1, 0]]],
+                                materials=[jaxrt.make_material(kind, alpha=0.3, **params)]).materials)
+
+    def outputs(alpha):
+        table = jnp.concatenate([jnp.zeros((1, 6)), base.replace(alpha=alpha).param_table()], 1)
+        z, one = jnp.zeros(n_dirs), jnp.ones(n_dirs)
+        nrm = V3(z, z, one)
+        srf = Surface(V3(z, z, z), face_forward(nrm, d), nrm, jnp.zeros(n_dirs, jnp.int32), jnp.ones(n_dirs, bool),
+                      one, one, jnp.zeros(n_dirs, jnp.int32), table)
+        refraction = optics.refraction(d, nrm, srf.param("ior")) if m.refracts else None
+        it = materials.Interaction(srf, d, "physical", refraction, None)
+        s = m.sample(it, u[0], u[1], u[2])
+        return jnp.concatenate([s.weight.stack(), s.direction.stack(), m.eval(it, wi).stack()], axis=-1)  # (N, 9)
+
+    alpha = base.params["alpha"]
+    rev = np.asarray(jax.jit(jax.jacrev(outputs))(alpha))[..., 0]
+    assert np.isfinite(rev).all()
+    rev = rev[:regular]
+    h = 1e-6
+    fd = (np.asarray(outputs(alpha.at[0].add(h))) - np.asarray(outputs(alpha.at[0].add(-h))))[:regular] / (2 * h)
+    # Rounding of the difference: eps |f| / h ~ 2e-16 * 10 / 1e-6 = 2e-9; truncation h^2 f''' ~ 1e-12.
+    # A sampled lobe (reflect or refract) could switch between +-h only where u sits within
+    # ~1e-6 of the Fresnel threshold, which these 64 draws do not.
+    np.testing.assert_allclose(rev, fd, rtol=1e-5, atol=1e-6)
+    assert np.abs(fd).max() > 0.1  # roughness matters to these numbers
+
+
 def test_forward_image_is_unchanged_by_the_gradient_setting():
     # The interior setting re-evaluates the same hits in the rays' precision:
     # in float32 the image differs only by rounding of t (the packed search

@@ -29,6 +29,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._types import Array
+from ..optics import sqrt_positive
 from ..sampling import orthonormal_basis
 from ..vec import V3, dot
 
@@ -70,7 +71,7 @@ def ggx_d(m: V3, alpha: Array) -> Array:
 
 def _root(w: V3, alpha: Array) -> Array:
     """``sqrt(cos^2 + alpha^2 sin^2)`` of local ``w``: ``|cos| sqrt(1 + alpha^2 tan^2)`` without dividing."""
-    return jnp.sqrt(w.z * w.z + alpha * alpha * (w.x * w.x + w.y * w.y))
+    return sqrt_positive(w.z * w.z + alpha * alpha * (w.x * w.x + w.y * w.y))  # 0 for a zero w, finite slope
 
 
 def smith_g1(w: V3, alpha: Array) -> Array:
@@ -108,8 +109,8 @@ def sample_visible_normal(wo: V3, alpha: Array, u1: Array, u2: Array) -> V3:
     phi = 2.0 * jnp.pi * u2
     p1, p2 = r * jnp.cos(phi), r * jnp.sin(phi)
     s = 0.5 * (1.0 + vh.z)
-    p2 = (1.0 - s) * jnp.sqrt(jnp.maximum(1.0 - p1 * p1, 0.0)) + s * p2
-    nh = t1 * p1 + t2 * p2 + vh * jnp.sqrt(jnp.maximum(1.0 - p1 * p1 - p2 * p2, 0.0))
+    p2 = (1.0 - s) * sqrt_positive(1.0 - p1 * p1) + s * p2
+    nh = t1 * p1 + t2 * p2 + vh * sqrt_positive(1.0 - p1 * p1 - p2 * p2)
     return normalize(V3(alpha * nh.x, alpha * nh.y, jnp.maximum(nh.z, 0.0)))
 
 
