@@ -50,6 +50,8 @@ from ..vec import V3, as_v3
 
 #: Most triangles in a leaf (a leaf reference packs its count in 3 bits).
 LEAF = 4
+#: Largest group of Morton-consecutive triangles the SAH top treats as one item (see :func:`build`).
+CLUSTER = 32
 #: SAH bins per split.
 BINS = 12
 #: Levels past which splits are medians (bounds the tree's depth, hence the stack).
@@ -91,122 +93,230 @@ def _area(lo, hi):
     return d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0]
 
 
-def build(vertices: np.ndarray) -> BVH:
+def _spread(bits):
+    """Table of ``bits``-bit integers with bit ``b`` moved to bit ``3 b`` (Morton interleaving)."""
+    x = np.arange(2**bits, dtype=np.uint64)
+    out = np.zeros_like(x)
+    for b in range(bits):
+        out |= ((x >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b)
+    return out
+
+
+_SPREAD = _spread(11)
+
+
+def _morton(cen):
+    """63-bit Morton codes of points ``cen (3, n)`` float32, 21 bits per axis over their box."""
+    lo = cen.min(axis=1, keepdims=True)
+    ext = cen.max(axis=1, keepdims=True) - lo
+    scale = np.where(ext > 0, np.float32(2**21 - 1) / np.where(ext > 0, ext, 1), 0).astype(np.float32)
+    q = np.clip((cen - lo) * scale, 0, 2**21 - 1).astype(np.int32)  # float32 holds 21-bit integers exactly
+    code = np.zeros(cen.shape[1], np.uint64)
+    for axis in range(3):  # x in the highest of each three bits
+        code |= (_SPREAD[q[axis] & 2047] | (_SPREAD[q[axis] >> 11] << np.uint64(33))) << np.uint64(2 - axis)
+    return code
+
+
+def _morton_split(codes, start, count):
+    """Left sizes of ranges ``[start, start + count)`` (``count >= 2``) of sorted ``codes`` split
+    at their highest differing bit (Karras 2012); a range of equal codes splits at its middle."""
+    a = codes[start]
+    x = a ^ codes[start + count - 1]
+    h = np.maximum(np.frexp(x.astype(np.float64))[1] - 1, 0).astype(np.uint64)
+    h = np.where((x >> h) == 0, np.maximum(h, np.uint64(1)) - np.uint64(1), h)  # x rounded up to 2**(h+1)
+    n_left = np.searchsorted(codes, ((a >> h) | np.uint64(1)) << h) - start
+    return np.where(x == 0, count // 2, n_left)
+
+
+def _halves(first, left, size):
+    """Two children per range, left then right: firsts and sizes, interleaved."""
+    return np.stack([first, first + left], 1).reshape(-1), np.stack([left, size - left], 1).reshape(-1)
+
+
+def _sah_split(lo, hi, cen, w, seg, rank, ni, nt, deep):
+    """Binned SAH (Wald 2007) for every range of a level at once: which items go left.
+
+    Items (``lo``, ``hi``, centroid ``cen``, ``w`` triangles) are listed range by range
+    (``seg`` the range, ``rank`` the place in it); ``ni``/``nt`` items/triangles per range.
+    Ranges whose centroids share one bin, or ``deep`` ones, split at their middle item.
+    """
+    k = len(ni)
+    offs = np.cumsum(ni) - ni
+    cmin = np.minimum.reduceat(cen, offs, axis=0)
+    ext = np.maximum.reduceat(cen, offs, axis=0) - cmin
+    axis = np.argmax(ext, axis=1)
+    rows = np.arange(k)
+    lo_a, ext_a = cmin[rows, axis], ext[rows, axis]
+    scale = np.where(ext_a > 0, BINS / np.where(ext_a > 0, ext_a, 1), 0.0).astype(np.float32)
+    ca = cen[np.arange(len(seg)), axis[seg]]
+    b = np.clip(((ca - lo_a[seg]) * scale[seg]).astype(np.int64), 0, BINS - 1)
+    key = seg * BINS + b
+    bin_n = np.bincount(key, weights=w, minlength=k * BINS).reshape(k, BINS)
+    bin_lo = np.full((3, k * BINS), np.inf, np.float32)
+    bin_hi = np.full((3, k * BINS), -np.inf, np.float32)
+    for d in range(3):
+        np.minimum.at(bin_lo[d], key, lo[:, d])
+        np.maximum.at(bin_hi[d], key, hi[:, d])
+    bin_lo = bin_lo.reshape(3, k, BINS).transpose(1, 2, 0)
+    bin_hi = bin_hi.reshape(3, k, BINS).transpose(1, 2, 0)
+    # Sweep: split i (1 .. BINS-1) puts bins < i on the left.
+    l_lo = np.minimum.accumulate(bin_lo, axis=1)[:, :-1]
+    l_hi = np.maximum.accumulate(bin_hi, axis=1)[:, :-1]
+    r_lo = np.minimum.accumulate(bin_lo[:, ::-1], axis=1)[:, ::-1][:, 1:]
+    r_hi = np.maximum.accumulate(bin_hi[:, ::-1], axis=1)[:, ::-1][:, 1:]
+    l_n = np.cumsum(bin_n, axis=1)[:, :-1]
+    cost = _area(l_lo, l_hi) * l_n + _area(r_lo, r_hi) * (nt[:, None] - l_n)
+    cost = np.where((l_n > 0) & (l_n < nt[:, None]), cost, np.inf)
+    split = np.argmin(cost, axis=1) + 1
+    median = ~np.isfinite(cost[rows, split - 1]) | deep
+    return np.where(median[seg], rank < (ni // 2)[seg], b < split[seg])
+
+
+def build(vertices: np.ndarray, cluster: int = CLUSTER) -> BVH:
     """Build the hierarchy for ``(T, 3, 3)`` triangle corners (NumPy, on the host).
 
-    Works on the triangles of the level's inner ranges only, kept in the
-    current order beside their boxes: each level is a handful of passes
-    over them (no gathers by triangle id), and a range that becomes a leaf
-    leaves those arrays.
+    Three steps, each a few passes per level over all of the level's ranges at once:
+    the triangles sorted by the Morton code of their box centres and cut at the
+    codes' bits into *clusters* of at most ``cluster`` triangles (the subtrees of a
+    linear BVH, Karras 2012); a binned-SAH tree over the clusters (their boxes as
+    items, weighted by their triangles); below each cluster, splits at its Morton
+    bits down to leaves of at most :data:`LEAF`. Boxes are then computed bottom up.
+    ``cluster=1`` makes the SAH tree reach single triangles (a full binned-SAH build,
+    about ten times slower at a million triangles).
     """
     tris = np.asarray(vertices, np.float32)
     n = len(tris)
     if n == 0:
         raise SceneError("bvh: the scene has no triangles to build a hierarchy over")
-    prim = np.arange(n, dtype=np.int64)
-    lo = np.minimum(np.minimum(tris[:, 0], tris[:, 1]), tris[:, 2])
-    hi = np.maximum(np.maximum(tris[:, 0], tris[:, 1]), tris[:, 2])
-    cen = 0.5 * (lo + hi)
-    order = np.empty(n, np.int64)
-
-    boxes, children, levels = [], [], []
-    n_nodes = 0
-    start = np.array([0], np.int64)  # each range's first place in ``order``
-    count = np.array([n], np.int64)  # its size; its triangles are consecutive in prim/lo/hi/cen
-    parent = slot = None
-    root_ref = None
-    depth = 0
-    while len(start):
-        depth += 1
-        is_leaf = count <= LEAF
-        refs = np.empty(len(start), np.int64)
-        refs[is_leaf] = _leaf_ref(start[is_leaf], count[is_leaf])
-        n_inner = int((~is_leaf).sum())
-        first_node = n_nodes
-        refs[~is_leaf] = first_node + np.arange(n_inner)
-        n_nodes += n_inner
-        if root_ref is None:
-            root_ref = int(refs[0])
-        else:  # hand each range's reference to its parent, a node of the level before
-            children[-1][parent - levels[-1][0], slot] = refs
-        seg = np.repeat(np.arange(len(start)), count)
-        offs = np.cumsum(count) - count
-        rank = np.arange(len(seg)) - offs[seg]
-        if is_leaf.any():  # leaves take their places in ``order`` and leave the working arrays
-            in_leaf = is_leaf[seg]
-            order[start[seg[in_leaf]] + rank[in_leaf]] = prim[in_leaf]
-            keep = ~in_leaf
-            prim, lo, hi, cen, rank = prim[keep], lo[keep], hi[keep], cen[keep], rank[keep]
-            inner = ~is_leaf
-            start, count = start[inner], count[inner]
-            seg = np.repeat(np.arange(len(start)), count)
-            offs = np.cumsum(count) - count
-        if not len(start):
-            break
-        k = len(start)
-        cmin = np.minimum.reduceat(cen, offs, axis=0)
-        cmax = np.maximum.reduceat(cen, offs, axis=0)
-        ext = cmax - cmin
-        axis = np.argmax(ext, axis=1)
-        rows = np.arange(k)
-        lo_a, ext_a = cmin[rows, axis], ext[rows, axis]
-        scale = np.where(ext_a > 0, BINS / np.where(ext_a > 0, ext_a, 1), 0.0).astype(np.float32)
-        ax = axis[seg]
-        ca = np.where(ax == 0, cen[:, 0], np.where(ax == 1, cen[:, 1], cen[:, 2]))
-        b = np.clip(((ca - lo_a[seg]) * scale[seg]).astype(np.int64), 0, BINS - 1)
-        key = seg * BINS + b
-        bin_n = np.bincount(key, minlength=k * BINS).reshape(k, BINS)
-        bin_lo = np.full((3, k * BINS), np.inf, np.float32)
-        bin_hi = np.full((3, k * BINS), -np.inf, np.float32)
-        for d in range(3):
-            np.minimum.at(bin_lo[d], key, np.ascontiguousarray(lo[:, d]))
-            np.maximum.at(bin_hi[d], key, np.ascontiguousarray(hi[:, d]))
-        bin_lo = bin_lo.reshape(3, k, BINS).transpose(1, 2, 0)
-        bin_hi = bin_hi.reshape(3, k, BINS).transpose(1, 2, 0)
-        # Sweep: split i (1 .. BINS-1) puts bins < i on the left.
-        l_lo = np.minimum.accumulate(bin_lo, axis=1)[:, :-1]
-        l_hi = np.maximum.accumulate(bin_hi, axis=1)[:, :-1]
-        r_lo = np.minimum.accumulate(bin_lo[:, ::-1], axis=1)[:, ::-1][:, 1:]
-        r_hi = np.maximum.accumulate(bin_hi[:, ::-1], axis=1)[:, ::-1][:, 1:]
-        l_n = np.cumsum(bin_n, axis=1)[:, :-1]
-        r_n = count[:, None] - l_n
-        cost = _area(l_lo, l_hi) * l_n + _area(r_lo, r_hi) * r_n
-        cost = np.where((l_n > 0) & (r_n > 0), cost, np.inf)
-        split = np.argmin(cost, axis=1) + 1
-        median = ~np.isfinite(cost[rows, split - 1]) | (depth > MAX_SAH_DEPTH)
-        # Centroids that share one bin cannot be separated by it: split such a range at its middle.
-        left = np.where(median[seg], rank < (count // 2)[seg], b < split[seg])
-        n_left = np.bincount(seg, weights=left, minlength=k).astype(np.int64)
-        # Stable partition inside each range: its left triangles first, in their order.
-        lrank = np.cumsum(left) - 1 - (np.cumsum(n_left) - n_left)[seg]
-        new = offs[seg] + np.where(left, lrank, n_left[seg] + rank - lrank - 1)
-        for a in (prim, lo, hi, cen):
-            a[new] = a.copy()
-        # The children's boxes (each range's left part, then its right part).
-        c_count = np.stack([n_left, count - n_left], axis=1).reshape(-1)
-        c_offs = np.cumsum(c_count) - c_count
-        box_lo = np.minimum.reduceat(lo, c_offs, axis=0).reshape(k, 2, 3)
-        box_hi = np.maximum.reduceat(hi, c_offs, axis=0).reshape(k, 2, 3)
-        boxes.append(np.concatenate([box_lo, box_hi], axis=2).reshape(k, 12))
-        children.append(np.zeros((k, 2), np.int64))
-        levels.append((first_node, n_nodes))
-        start = np.stack([start, start + n_left], axis=1).reshape(-1)
-        count = c_count
-        parent = np.repeat(first_node + rows, 2)
-        slot = np.tile([0, 1], k)
-    if boxes:
-        box = np.concatenate(boxes).astype(np.float32)
-        child = np.concatenate(children)
-    else:  # the whole scene is one leaf
-        box = np.zeros((1, 12), np.float32)
-        child = np.full((1, 2), root_ref, np.int64)
     if n >= 2**28:
         raise SceneError(f"bvh: {n} triangles are more than a leaf reference can address (2**28)")
+    t_lo = np.minimum(np.minimum(tris[:, 0], tris[:, 1]), tris[:, 2])
+    t_hi = np.maximum(np.maximum(tris[:, 0], tris[:, 1]), tris[:, 2])
+    codes = _morton(np.ascontiguousarray((0.5 * (t_lo + t_hi)).T))
+    perm = np.argsort(codes, kind="stable")
+    codes = codes[perm]
+
+    # 1. Clusters: ranges of the Morton order split at their codes' bits until small.
+    found = []
+    first, size = np.array([0], np.int64), np.array([n], np.int64)
+    while len(first):
+        small = size <= cluster
+        found.append(first[small])
+        first, size = _halves(first[~small], _morton_split(codes, first[~small], size[~small]), size[~small])
+    c_first = np.sort(np.concatenate(found))
+    c_size = np.diff(np.append(c_first, n))
+    c_lo = np.minimum.reduceat(t_lo[perm], c_first, axis=0)
+    c_hi = np.maximum.reduceat(t_hi[perm], c_first, axis=0)
+    items = np.arange(len(c_first))  # cluster ids, permuted by the SAH's partitions
+
+    child = np.zeros((max(n - 1, 1), 2), np.int64)  # a binary tree over n >= 1 triangles has < n inner nodes
+    levels, leaves = [], []
+    n_nodes, depth, root = 0, 0, None
+
+    def level(parent, slot, is_leaf, leaf_first, leaf_size):
+        """References of one level's ranges (leaves, or new inner nodes), handed to their parents."""
+        nonlocal n_nodes, root
+        refs = np.empty(len(is_leaf), np.int64)
+        refs[is_leaf] = _leaf_ref(leaf_first, leaf_size)
+        leaves.append((leaf_first, leaf_size))
+        k = int((~is_leaf).sum())
+        refs[~is_leaf] = n_nodes + np.arange(k)
+        if k:
+            levels.append((n_nodes, n_nodes + k))
+        n_nodes += k
+        top = parent < 0
+        if top.any():
+            root = int(refs[top][0])
+        child[parent[~top], slot[~top]] = refs[~top]
+        return refs[~is_leaf]
+
+    # 2. The top: binned SAH over clusters. A range is ``ni`` items from ``i0`` in ``items``
+    # and ``nt`` triangles from BVH slot ``t0``.
+    i0, ni = np.array([0], np.int64), np.array([len(items)], np.int64)
+    t0, nt = np.array([0], np.int64), np.array([n], np.int64)
+    parent, slot = np.array([-1]), np.array([0])
+    bottom = []  # single clusters left to step 3: (parent, slot, cluster, first BVH slot)
+    while len(i0):
+        depth += 1
+        single = (ni == 1) & (nt > LEAF)
+        bottom.append((parent[single], slot[single], items[i0[single]], t0[single]))
+        keep = ~single
+        parent, slot, i0, ni, t0, nt = parent[keep], slot[keep], i0[keep], ni[keep], t0[keep], nt[keep]
+        is_leaf = nt <= LEAF
+        ids = level(parent, slot, is_leaf, t0[is_leaf], nt[is_leaf])
+        i0, ni, t0, nt = i0[~is_leaf], ni[~is_leaf], t0[~is_leaf], nt[~is_leaf]
+        if not len(ids):
+            break
+        seg = np.repeat(np.arange(len(ids)), ni)
+        rank = np.arange(len(seg)) - (np.cumsum(ni) - ni)[seg]
+        it = items[i0[seg] + rank]
+        lo, hi, w = c_lo[it], c_hi[it], c_size[it]
+        left = _sah_split(lo, hi, 0.5 * (lo + hi), w, seg, rank, ni, nt, depth > MAX_SAH_DEPTH)
+        n_left = np.bincount(seg, weights=left, minlength=len(ids)).astype(np.int64)
+        t_left = np.bincount(seg, weights=w * left, minlength=len(ids)).astype(np.int64)
+        # Stable partition inside each range: its left items first, in their order.
+        lrank = np.cumsum(left) - 1 - (np.cumsum(n_left) - n_left)[seg]
+        items[i0[seg] + np.where(left, lrank, n_left[seg] + rank - lrank - 1)] = it
+        (i0, ni), (t0, nt) = _halves(i0, n_left, ni), _halves(t0, t_left, nt)
+        parent, slot = np.repeat(ids, 2), np.tile([0, 1], len(ids))
+
+    # 3. The bottom: each cluster split at its Morton bits (a range of the Morton order
+    # from m0, BVH slot = Morton place + shift).
+    parent, slot, cl, t0 = (np.concatenate(x) for x in zip(*bottom))
+    m0, nm = c_first[cl], c_size[cl]
+    shift = t0 - m0
+    while len(m0):
+        depth += 1
+        is_leaf = nm <= LEAF
+        ids = level(parent, slot, is_leaf, m0[is_leaf] + shift[is_leaf], nm[is_leaf])
+        m0, nm, shift = m0[~is_leaf], nm[~is_leaf], np.repeat(shift[~is_leaf], 2)
+        m0, nm = _halves(m0, _morton_split(codes, m0, nm), nm)
+        parent, slot = np.repeat(ids, 2), np.tile([0, 1], len(ids))
+
+    # BVH slots: the clusters in the top's order, each in Morton order.
+    sizes = c_size[items]
+    order = perm[np.repeat(c_first[items] - (np.cumsum(sizes) - sizes), sizes) + np.arange(n)]
+    box = _boxes(child[:max(n_nodes, 1)], levels, leaves, t_lo[order], t_hi[order])
+    if n_nodes == 0:  # the whole scene is one leaf
+        child = np.full((1, 2), root, np.int64)
     return BVH(
-        box=jnp.asarray(box), child=jnp.asarray(child.astype(np.int32)),
-        order=jnp.asarray(order.astype(np.int32)), root=jnp.asarray(np.int32(root_ref)),
+        box=jnp.asarray(box), child=jnp.asarray(child[:max(n_nodes, 1)].astype(np.int32)),
+        order=jnp.asarray(order.astype(np.int32)), root=jnp.asarray(np.int32(root)),
         depth=int(depth), levels=tuple(levels),
     )
+
+
+def _boxes(child, levels, leaves, lo, hi):
+    """``(Nn, 12)`` child boxes, bottom up, from triangle boxes ``lo``/``hi`` in BVH order."""
+    first = np.sort(np.concatenate([f for f, _ in leaves]))  # leaves tile the BVH slots
+    box = np.zeros((child.size, 6), np.float32)
+    leaf = (child < 0).reshape(-1)
+    at = np.searchsorted(first, (~child.reshape(-1)[leaf]) >> 3)
+    box[leaf, :3] = np.minimum.reduceat(lo, first, axis=0)[at]
+    box[leaf, 3:] = np.maximum.reduceat(hi, first, axis=0)[at]
+    box = box.reshape(-1, 2, 6)
+    for a, b in reversed(levels):  # deepest level first: children are final before parents
+        inner = child[a:b] >= 0
+        node = box[child[a:b][inner]]  # (m, 2, 6): each inner child's own two children
+        box[a:b][inner] = np.concatenate([np.minimum(node[:, 0, :3], node[:, 1, :3]),
+                                          np.maximum(node[:, 0, 3:], node[:, 1, 3:])], axis=1)
+    return box.reshape(-1, 12)
+
+
+def sah_cost(bvh: BVH, traversal: float = 1.0, intersection: float = 1.0) -> float:
+    """The tree's surface-area cost relative to its root box (host side, for benchmarks):
+    ``sum_inner traversal * A(node) + sum_leaves intersection * A(leaf) * count``, over ``A(root)``."""
+    box = np.asarray(bvh.box, np.float64)
+    child = np.asarray(bvh.child)
+    lo = np.minimum(box[:, 0:3], box[:, 6:9])
+    hi = np.maximum(box[:, 3:6], box[:, 9:12])
+    cost = traversal * _area(lo, hi).sum()
+    for j in range(2):
+        ref = child[:, j]
+        leaf = ref < 0
+        cost += intersection * (_area(box[leaf, 6 * j:6 * j + 3], box[leaf, 6 * j + 3:6 * j + 6]) * ((~ref[leaf]) & 7)).sum()
+    root = int(bvh.root)
+    return float(cost / _area(lo[root], hi[root])) if root >= 0 else float(intersection * (~root & 7))
 
 
 # --------------------------------------------------------------------------
@@ -283,10 +393,20 @@ BATCH = 1024
 
 
 def traverse(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool):
-    """:func:`traverse_batch` over batches of :data:`BATCH` rays, one after another."""
+    """The intersector's walk: :func:`traverse_pool` with :data:`LANES` lanes, one triangle a trip.
+
+    Arguments and answers as :func:`traverse_batch`.
+    """
+    return traverse_pool(bvh, table, test, o, d, t_max, any_hit, lanes=LANES, per_trip=1)
+
+
+def traverse_batches(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool, stats: bool = False):
+    """:func:`traverse_batch` over batches of :data:`BATCH` rays, one after another (the simple
+    lock-step walk, kept beside :func:`traverse_pool` for comparison: 3-4 times slower at 1e6
+    triangles, ``benchmarks/bvh_traversal.py``)."""
     n = d.x.shape[0]
     if n <= BATCH:
-        return traverse_batch(bvh, table, test, o, d, t_max, any_hit)
+        return traverse_batch(bvh, table, test, o, d, t_max, any_hit, stats)
     k = -(-n // BATCH)
     pad = k * BATCH - n
 
@@ -305,13 +425,14 @@ def traverse(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: 
 
     def one(xs):
         oo = o if shared else V3(*xs["o"])
-        return traverse_batch(bvh, table, test, oo, V3(*xs["d"]), xs["t"], any_hit)
+        return traverse_batch(bvh, table, test, oo, V3(*xs["d"]), xs["t"], any_hit, stats)
 
-    t, prim = jax.lax.map(one, per_ray)
-    return t.reshape(-1)[:n], prim.reshape(-1)[:n]
+    out = jax.lax.map(one, per_ray)
+    result = out[0].reshape(-1)[:n], out[1].reshape(-1)[:n]
+    return result + (tuple(jnp.sum(c) for c in out[2]),) if stats else result
 
 
-def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool):
+def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool, stats: bool = False):
     """Walk the tree for rays ``o + t d`` (``(N,)`` components, origins may be scalars).
 
     ``table (T, K)`` holds the triangle test's rows in BVH order; ``test`` is a
@@ -390,7 +511,11 @@ def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any
         # Finished lanes keep their place and answer (their stack is never read again).
         cur, sp, best, prim = (jnp.where(was_done, old, nw) for old, nw in
                                zip((state[0], state[1], state[3], state[4]), (new[0], new[1], new[3], new[4])))
-        return cur, sp, new[2], best, prim, was_done | new[5]
+        out = (cur, sp, new[2], best, prim, was_done | new[5])
+        if stats:
+            tr, on, lf = state[6]
+            out = out + ((tr + 1, on + jnp.sum(~was_done), lf + jnp.sum(~was_done & (state[0] < 0))),)
+        return out
 
     init = (
         jnp.full((n,), bvh.root, jnp.int32),
@@ -400,9 +525,139 @@ def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any
         jnp.full((n,), no_hit, jnp.int32),
         jnp.zeros((n,), bool),
     )
-    _, _, _, best, prim, _ = jax.lax.while_loop(lambda s: ~jnp.all(s[5]), step, init)
+    if stats:
+        init = init + ((jnp.int32(0), jnp.int32(0), jnp.int32(0)),)
+    end = jax.lax.while_loop(lambda s: ~jnp.all(s[5]), step, init)
+    best, prim = end[3], end[4]
     hit = prim >= 0 if any_hit else prim != no_hit
-    return jnp.where(hit, best, jnp.inf), jnp.where(hit, prim, -1)
+    result = jnp.where(hit, best, jnp.inf), jnp.where(hit, prim, -1)
+    return result + (end[6],) if stats else result
+
+
+#: Lanes of the ray pool (:func:`traverse`). 512, 1 024 and 2 048 lanes took the same time
+#: within noise on 65 536 camera and shadow rays at 1.3e6 triangles (benchmarks/bvh_traversal.py);
+#: fewer lanes idle less on small calls, more make fewer loop trips.
+LANES = 1024
+
+
+def _inverse(d: V3) -> V3:
+    # 1/d, with zero components as 1e-30 of their sign: an infinite inverse
+    # times a box face through the origin (0 * inf) would be NaN and drop the
+    # box; 1e30 keeps the slab arithmetic finite for coordinates up to 1e8.
+    return V3(*(1.0 / jnp.where(jnp.abs(c) < 1e-30, jnp.where(c < 0, -1e-30, 1e-30), c) for c in d))
+
+
+def traverse_pool(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool,
+                  lanes: int = LANES, per_trip: int = 1, stats: bool = False):
+    """Walk the tree for rays ``o + t d`` with a pool of ``lanes`` lanes that take rays from a queue.
+
+    One ``while_loop`` for all ``N`` rays: per trip every lane makes one step of its
+    ray (an inner node: both child boxes; a leaf: ``per_trip`` of its triangles) and
+    a lane whose ray finished writes its answer and takes the next ray of the queue
+    (a prefix sum over the finished lanes), so no lane idles while rays are left
+    (persistent threads with ray refill, Aila and Laine 2009). Same arguments and
+    answers as :func:`traverse_batch`; ``stats`` adds ``(trips, lane-trips on a ray,
+    lane-trips in a leaf)``.
+    """
+    n = d.x.shape[0]
+    w = min(lanes, n)
+    shared = o.x.ndim == 0
+    inv_all = _inverse(d)
+    t_all = jnp.broadcast_to(jnp.asarray(t_max, jnp.float32), (n,))
+    depth = bvh.depth + 1
+    lane = jnp.arange(w)
+    n_tri = table.shape[0]
+    no_hit = jnp.int32(-1 if any_hit else 2**31 - 1)
+
+    def quantised(t):
+        return jax.lax.bitcast_convert_type(t, jnp.int32) & ~TIE_BITS
+
+    def fresh(ray):
+        rid = jnp.minimum(ray, n - 1)
+        return (jnp.full((w,), bvh.root, jnp.int32), jnp.zeros((w,), jnp.int32),
+                t_all[rid], jnp.full((w,), no_hit, jnp.int32), jnp.zeros((w,), jnp.int32))
+
+    def trip(s):
+        ray, cur, sp, stack, best, prim, slot, nxt, out_t, out_p = s["state"]
+        live = ray < n
+        rid = jnp.minimum(ray, n - 1)
+        dd = V3(d.x[rid], d.y[rid], d.z[rid])
+        oo = V3(*(jnp.broadcast_to(c, (w,)) for c in o)) if shared else V3(o.x[rid], o.y[rid], o.z[rid])
+        inv = V3(inv_all.x[rid], inv_all.y[rid], inv_all.z[rid])
+        r = Rays(oo.x, oo.y, oo.z, dd.x, dd.y, dd.z)
+        leaf = cur < 0
+        node = jnp.where(leaf, 0, cur)
+        box = bvh.box[node]
+        ch = bvh.child[node]
+        reach = best if any_hit else best * (1 + 2**-18)
+        ta = _slab(box, 0, oo, inv, reach)
+        tb = _slab(box, 1, oo, inv, reach)
+        hit_a = ~leaf & (ta < jnp.inf)
+        hit_b = ~leaf & (tb < jnp.inf)
+        enc = ~cur
+        first = jnp.where(leaf, enc >> 3, 0)
+        count = jnp.where(leaf, enc & 7, 0)
+        for k in range(per_trip):
+            idx = jnp.minimum(first + slot + k, n_tri - 1)
+            rows = table[idx]
+            t, inside = test([rows[:, c] for c in range(table.shape[1])], r, False)
+            pid = bvh.order[idx]
+            ok = leaf & inside & (t > 0) & (t < jnp.inf) & (slot + k < count)
+            if any_hit:
+                ok = ok & (t < best)
+            else:
+                q, qb = quantised(t), quantised(best)
+                ok = ok & ((q < qb) | ((q == qb) & (pid < prim)))
+                best = jnp.where(ok, t, best)
+            prim = jnp.where(ok, pid, prim)
+        more = leaf & (slot + per_trip < count)  # the leaf has triangles left for the next trip
+        slot = jnp.where(more, slot + per_trip, 0)
+        a_first = ta <= tb
+        near = jnp.where(hit_a & (a_first | ~hit_b), ch[:, 0], ch[:, 1])
+        far = jnp.where(a_first, ch[:, 1], ch[:, 0])
+        both = hit_a & hit_b
+        descend = hit_a | hit_b
+        top = jnp.minimum(sp, depth - 1)
+        stack = stack.at[lane, top].set(jnp.where(both, far, stack[lane, top]))
+        sp = sp + both.astype(jnp.int32)
+        popped = stack[lane, jnp.maximum(sp - 1, 0)]
+        empty = sp == 0
+        pop = ~descend & ~more
+        cur = jnp.where(descend, near, jnp.where(more, cur, popped))
+        done = pop & empty
+        if any_hit:
+            done = done | (prim >= 0)
+        sp = jnp.where(pop & ~empty, sp - 1, sp)
+        done = done | ~live
+        # Finished rays write their answers; their lanes take the next rays of the queue.
+        dest = jnp.where(done & live, ray, n)
+        out_t = out_t.at[dest].set(best, mode="drop")
+        out_p = out_p.at[dest].set(prim, mode="drop")
+        taken = jnp.cumsum(done.astype(jnp.int32)) - 1
+        new_ray = jnp.where(nxt + taken < n, nxt + taken, n)
+        ray = jnp.where(done, new_ray, ray)
+        nxt = jnp.minimum(nxt + jnp.sum(done.astype(jnp.int32)), n)
+        c0, sp0, b0, p0, s0 = fresh(ray)
+        cur, sp, best, prim, slot = (jnp.where(done, a, b) for a, b in
+                                     zip((c0, sp0, b0, p0, s0), (cur, sp, best, prim, slot)))
+        out = {"state": (ray, cur, sp, stack, best, prim, slot, nxt, out_t, out_p)}
+        if stats:
+            tr, on, lf = s["stats"]
+            out["stats"] = (tr + 1, on + jnp.sum(live), lf + jnp.sum(live & leaf))
+        return out
+
+    ray0 = jnp.arange(w, dtype=jnp.int32)
+    c0, sp0, b0, p0, s0 = fresh(ray0)
+    state = (ray0, c0, sp0, jnp.zeros((w, depth), jnp.int32), b0, p0, s0, jnp.int32(w),
+             jnp.full((n,), jnp.inf, jnp.float32), jnp.full((n,), no_hit, jnp.int32))
+    init = {"state": state}
+    if stats:
+        init["stats"] = (jnp.int32(0), jnp.int32(0), jnp.int32(0))
+    end = jax.lax.while_loop(lambda s: jnp.any(s["state"][0] < n), trip, init)
+    best, prim = end["state"][8], end["state"][9]
+    hit = prim >= 0 if any_hit else prim != no_hit
+    result = jnp.where(hit, best, jnp.inf), jnp.where(hit, prim, -1)
+    return result + (end["stats"],) if stats else result
 
 
 class BVHIntersector:
@@ -462,4 +717,5 @@ class BVHIntersector:
         return blocked
 
 
-__all__ = ["BATCH", "BINS", "BVH", "BVHIntersector", "LEAF", "build", "refit", "traverse", "traverse_batch"]
+__all__ = ["BATCH", "BINS", "BVH", "BVHIntersector", "CLUSTER", "LANES", "LEAF", "build", "refit", "sah_cost", "traverse",
+           "traverse_batch", "traverse_batches", "traverse_pool"]
