@@ -6,8 +6,10 @@
 The course box (30 triangles) with an icosphere of ``20 * 4**k`` triangles
 (``--sizes`` are the ``k``) in its middle, direct light with point-light
 shadows (the ``cornell`` preset's settings), the default Möller-Trumbore
-test. Per size: the BVH's host build (median of 3), its depth and nodes; the
-frame's compile time and median over rounds after a warm-up, for the BVH and
+test. Per size: the BVH's host build (median of 3), its depth, nodes and SAH
+cost, and the same for a full binned-SAH build (``build(..., cluster=1)``, the
+tree the build made before it clustered); the frame's compile time and median
+over rounds after a warm-up, for the BVH, for the full-SAH tree, and
 (up to ``--brute-max`` triangles, past which it takes minutes a frame) for
 brute force, timed in turns; the peak RSS; and the largest pixel difference
 of the BVH frame against the brute-force frame (at the full size where brute
@@ -32,7 +34,7 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
 from _harness import compile_time, header, median_ms, peak_rss_mb, time_in_turns  # noqa: E402
-from jaxrt.accel.bvh import build  # noqa: E402
+from jaxrt.accel.bvh import build, sah_cost  # noqa: E402
 from jaxrt.meshes import Mesh  # noqa: E402
 from jaxrt.render import render_image  # noqa: E402
 from jaxrt.scene import make_material  # noqa: E402
@@ -68,25 +70,31 @@ def main() -> None:
     print(f"{args.size} x {args.size}, direct light with shadows, Möller-Trumbore; "
           f"median of {args.rounds} rounds after one warm-up; times in ms")
     print()
-    print("| triangles | build ms | depth | nodes | BVH compile s | BVH frame ms | brute compile s | brute frame ms "
+    print("| triangles | build ms | depth | nodes | SAH cost | full-SAH build ms | full-SAH cost | BVH compile s "
+          "| BVH frame ms | full-SAH tree frame ms | brute compile s | brute frame ms "
           "| brute / BVH | peak RSS MB | max abs diff |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k in args.sizes:
         scene = scene_with_sphere(k)
         n = scene.triangles.count
         verts = np.asarray(scene.triangles.vertices)
-        builds = []
+        builds, full_builds = [], []
         for _ in range(3):
             t0 = time.perf_counter()
             bvh = build(verts)
             builds.append(time.perf_counter() - t0)
-        scene = scene.replace(bvh=bvh)
-        kernels = ["bvh"] + (["fast"] if n <= args.brute_max else [])
+        for _ in range(1 if n > 1e5 else 3):
+            t0 = time.perf_counter()
+            full = build(verts, cluster=1)
+            full_builds.append(time.perf_counter() - t0)
+        scenes = {"bvh": scene.replace(bvh=bvh), "full": scene.replace(bvh=full), "fast": scene.replace(bvh=bvh)}
+        scene = scenes["bvh"]
+        kernels = ["bvh", "full"] + (["fast"] if n <= args.brute_max else [])
         calls, compiles, images = {}, {}, {}
         for kernel in kernels:
-            fn, cam = frame(scene, args.size, kernel)
-            compiles[kernel], compiled = compile_time(fn, scene, cam)
-            calls[kernel] = lambda c=compiled, cam=cam: jax.block_until_ready(c(scene, cam))
+            fn, cam = frame(scene, args.size, "bvh" if kernel == "full" else kernel)
+            compiles[kernel], compiled = compile_time(fn, scenes[kernel], cam)
+            calls[kernel] = lambda c=compiled, cam=cam, sc=scenes[kernel]: jax.block_until_ready(c(sc, cam))
             images[kernel] = np.asarray(calls[kernel]())
         samples = time_in_turns(calls, repeats=1, rounds=args.rounds)
         if "fast" in images:
@@ -101,8 +109,11 @@ def main() -> None:
         bvh_ms = median_ms(samples["bvh"])
         brute = (f"{compiles['fast']:.1f} | {median_ms(samples['fast']):.0f} | {median_ms(samples['fast']) / bvh_ms:.2f}"
                  if "fast" in samples else "– | – | –")
-        print(f"| {n} | {1e3 * float(np.median(builds)):.0f} | {bvh.depth} | {bvh.nodes} | {compiles['bvh']:.1f} "
-              f"| {bvh_ms:.0f} | {brute} | {peak_rss_mb():.0f} | {diff_note} |", flush=True)
+        full_diff = float(np.abs(images["bvh"] - images["full"]).max())
+        print(f"| {n} | {1e3 * float(np.median(builds)):.0f} | {bvh.depth} | {bvh.nodes} | {sah_cost(bvh):.1f} "
+              f"| {1e3 * float(np.median(full_builds)):.0f} | {sah_cost(full):.1f} | {compiles['bvh']:.1f} "
+              f"| {bvh_ms:.0f} | {median_ms(samples['full']):.0f} | {brute} | {peak_rss_mb():.0f} | {diff_note} "
+              f"(full-SAH tree: {full_diff:.1e}) |", flush=True)
 
 
 if __name__ == "__main__":
