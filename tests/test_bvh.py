@@ -10,7 +10,7 @@ import trimesh
 
 import jaxrt
 from jaxrt.accel import BVHIntersector, BruteForce, make_intersector
-from jaxrt.accel.bvh import LEAF, build, refit
+from jaxrt.accel.bvh import LEAF, build, refit, sah_cost, traverse, traverse_batches
 from jaxrt.meshes import Mesh
 from jaxrt.scene import make_material, make_scene
 from jaxrt.scenes._presets import cornell_scene
@@ -34,8 +34,8 @@ def _leaves(bvh):
     return out
 
 
-@pytest.mark.parametrize("case", ["sphere", "soup", "one", "stacked"])
-def test_tree_is_a_partition_with_exact_boxes(case):
+@pytest.mark.parametrize("case,cluster", [("sphere", 32), ("soup", 32), ("one", 32), ("stacked", 32), ("soup", 1)])
+def test_tree_is_a_partition_with_exact_boxes(case, cluster):
     rng = np.random.default_rng(1)
     if case == "sphere":
         m = trimesh.creation.icosphere(subdivisions=3)
@@ -46,7 +46,7 @@ def test_tree_is_a_partition_with_exact_boxes(case):
         tris = rng.normal(size=(1, 3, 3))
     else:  # identical centroids: no bin separates them, the median split must
         tris = np.repeat(rng.normal(size=(1, 3, 3)), 50, axis=0)
-    bvh = build(tris)
+    bvh = build(tris, cluster=cluster)
     leaves = _leaves(bvh)
     covered = np.concatenate([np.arange(f, f + c) for f, c in leaves])
     # Every BVH slot in exactly one leaf, every triangle in exactly one slot.
@@ -55,6 +55,23 @@ def test_tree_is_a_partition_with_exact_boxes(case):
     assert all(1 <= c <= LEAF for _, c in leaves)
     # Boxes recomputed bottom-up from the triangles equal the built ones bit for bit.
     np.testing.assert_array_equal(np.asarray(refit(bvh, jnp.asarray(tris, jnp.float32)).box), np.asarray(bvh.box))
+
+
+def test_clustered_build_costs_about_what_a_full_sah_build_does():
+    """The SAH top over Morton clusters gives up little against binned SAH over every triangle
+    (``cluster=1``) on a mesh and on a thin soup, and on the mesh beats the linear BVH (Morton
+    splits only: everything one cluster)."""
+    rng = np.random.default_rng(2)
+    m = trimesh.creation.icosphere(subdivisions=4)
+    sphere = m.vertices[m.faces]
+    soup = rng.normal(size=(3000, 1, 3)) * [4.0, 1.0, 0.3] + rng.normal(scale=0.05, size=(3000, 3, 3))
+    cost = {(name, c): sah_cost(build(tris, cluster=c))
+            for name, tris in (("sphere", sphere), ("soup", soup)) for c in (1, 32, len(tris))}
+    # Measured: sphere 35.6 (full SAH) / 36.7 (clusters) / 37.2 (linear), soup 14.5 / 15.8 / 15.9.
+    # The margins: a tenth of the full build's cost, as docs/performance.md reports for 1e5-1e6 meshes.
+    assert cost["sphere", 32] <= 1.05 * cost["sphere", 1], cost
+    assert cost["soup", 32] <= 1.1 * cost["soup", 1], cost
+    assert cost["sphere", 32] < cost["sphere", len(sphere)], cost
 
 
 def _rays(rng, n, centre, spread):
@@ -92,6 +109,27 @@ def test_closest_and_occluded_match_brute_force(mixed_scene):
     b2 = np.asarray(jax.jit(brute.occluded)(mixed_scene, o, d, t_max))
     assert 1000 < b1.sum() < 5000
     np.testing.assert_array_equal(b1, b2)
+
+
+def test_ray_pool_matches_the_lock_step_walk(mixed_scene):
+    """traverse (a lane pool refilled from the ray queue, one triangle a trip) gives the lock-step
+    batches' answers exactly: the same nodes and triangles are tested, in another order of trips."""
+    from jaxrt.shapes.triangle import TABLES, TESTS
+
+    rng = np.random.default_rng(6)
+    o, d = _rays(rng, 3000, np.array([0.0, 0.0, -3.0]), 1.0)
+    bvh = mixed_scene.bvh
+    table = TABLES["moller-trumbore"](mixed_scene.triangles.vertices[bvh.order], None)
+
+    @jax.jit
+    def both(o, d):
+        test = TESTS["moller-trumbore"]
+        return traverse(bvh, table, test, o, d, jnp.inf, False), traverse_batches(bvh, table, test, o, d, jnp.inf, False)
+
+    (t1, p1), (t2, p2) = both(o, d)
+    assert (np.asarray(p1) >= 0).sum() > 1000
+    np.testing.assert_array_equal(np.asarray(p1), np.asarray(p2))
+    np.testing.assert_array_equal(np.asarray(t1), np.asarray(t2))
 
 
 def test_shared_origin_rays_match(mixed_scene):

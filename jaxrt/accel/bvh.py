@@ -106,10 +106,11 @@ _SPREAD = _spread(11)
 
 
 def _morton(cen):
-    """63-bit Morton codes of points ``cen (3, n)`` float32, 21 bits per axis over their box."""
+    """63-bit Morton codes of points ``cen (3, n)`` float32, 21 bits per axis over the cube
+    around them (one scale for all axes: cells of a thin scene's box stay cubes, not slabs)."""
     lo = cen.min(axis=1, keepdims=True)
-    ext = cen.max(axis=1, keepdims=True) - lo
-    scale = np.where(ext > 0, np.float32(2**21 - 1) / np.where(ext > 0, ext, 1), 0).astype(np.float32)
+    ext = float((cen.max(axis=1, keepdims=True) - lo).max())
+    scale = np.float32((2**21 - 1) / ext if ext > 0 else 0.0)
     q = np.clip((cen - lo) * scale, 0, 2**21 - 1).astype(np.int32)  # float32 holds 21-bit integers exactly
     code = np.zeros(cen.shape[1], np.uint64)
     for axis in range(3):  # x in the highest of each three bits
