@@ -34,7 +34,6 @@ from bvh import scene_with_sphere  # noqa: E402
 from jaxrt.accel import BruteForce  # noqa: E402
 from jaxrt.accel import bvh as B  # noqa: E402
 from jaxrt.camera import camera_rays  # noqa: E402
-from jaxrt.shapes.triangle import TABLES, TESTS  # noqa: E402
 from jaxrt.vec import V3  # noqa: E402
 
 #: name -> traversal with the signature of :func:`jaxrt.accel.bvh.traverse` (plus ``stats``).
@@ -87,8 +86,7 @@ def main() -> None:
           f"SAH cost {B.sah_cost(bvh):.1f}; {args.size} x {args.size} camera rays + as many shadow segments; "
           f"median of {args.rounds} rounds")
     (co, cd), (so, sd, s_max) = queries(scene, args.size)
-    table = TABLES["moller-trumbore"](scene.triangles.vertices[bvh.order], None)
-    test = TESTS["moller-trumbore"]
+    table, test = bvh.tri, B.corner_test("moller-trumbore")
     variants = {k: v for k, v in VARIANTS.items() if not args.only or any(s in k for s in args.only)}
 
     def frame(walk, stats=False):

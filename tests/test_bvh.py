@@ -10,7 +10,7 @@ import trimesh
 
 import jaxrt
 from jaxrt.accel import BVHIntersector, BruteForce, make_intersector
-from jaxrt.accel.bvh import LEAF, build, refit, sah_cost, traverse, traverse_batches
+from jaxrt.accel.bvh import LEAF, build, corner_test, refit, sah_cost, traverse, traverse_batches
 from jaxrt.meshes import Mesh
 from jaxrt.scene import make_material, make_scene
 from jaxrt.scenes._presets import cornell_scene
@@ -53,8 +53,10 @@ def test_tree_is_a_partition_with_exact_boxes(case, cluster):
     np.testing.assert_array_equal(np.sort(covered), np.arange(len(tris)))
     np.testing.assert_array_equal(np.sort(np.asarray(bvh.order)), np.arange(len(tris)))
     assert all(1 <= c <= LEAF for _, c in leaves)
-    # Boxes recomputed bottom-up from the triangles equal the built ones bit for bit.
-    np.testing.assert_array_equal(np.asarray(refit(bvh, jnp.asarray(tris, jnp.float32)).box), np.asarray(bvh.box))
+    # Boxes recomputed bottom-up from the triangles equal the built ones bit for bit; so do the corners.
+    again = refit(bvh, jnp.asarray(tris, jnp.float32))
+    np.testing.assert_array_equal(np.asarray(again.box), np.asarray(bvh.box))
+    np.testing.assert_array_equal(np.asarray(again.tri), np.asarray(tris, np.float32)[np.asarray(bvh.order)].reshape(-1, 9))
 
 
 def test_clustered_build_costs_about_what_a_full_sah_build_does():
@@ -114,17 +116,14 @@ def test_closest_and_occluded_match_brute_force(mixed_scene):
 def test_ray_pool_matches_the_lock_step_walk(mixed_scene):
     """traverse (a lane pool refilled from the ray queue, one triangle a trip) gives the lock-step
     batches' answers exactly: the same nodes and triangles are tested, in another order of trips."""
-    from jaxrt.shapes.triangle import TABLES, TESTS
-
     rng = np.random.default_rng(6)
     o, d = _rays(rng, 3000, np.array([0.0, 0.0, -3.0]), 1.0)
     bvh = mixed_scene.bvh
-    table = TABLES["moller-trumbore"](mixed_scene.triangles.vertices[bvh.order], None)
+    test = corner_test("moller-trumbore")
 
     @jax.jit
     def both(o, d):
-        test = TESTS["moller-trumbore"]
-        return traverse(bvh, table, test, o, d, jnp.inf, False), traverse_batches(bvh, table, test, o, d, jnp.inf, False)
+        return traverse(bvh, bvh.tri, test, o, d, jnp.inf, False), traverse_batches(bvh, bvh.tri, test, o, d, jnp.inf, False)
 
     (t1, p1), (t2, p2) = both(o, d)
     assert (np.asarray(p1) >= 0).sum() > 1000

@@ -67,14 +67,20 @@ class BVH:
       child: ``(Nn, 2)`` int32 child references per node.
       order: ``(T,)`` int32 scene triangle id of each BVH slot.
       root: ``()`` int32 reference of the root (a leaf reference for tiny scenes).
-      depth: static, the tree's depth (the traversal stack's size).
-      levels: static, ``(first node, end)`` per level, top down (for :func:`refit`).
+      tri: ``(T, 9)`` float32 corners of each BVH slot's triangle (``vertices[order]``, kept so
+        that a query gathers the corners its lanes test instead of remaking a table of every
+        triangle: at 1.3e6 triangles that table took longer than the walk).
+      depth: static, the height bound of the tree (the traversal stack's size).
+      levels: static, ``(first node, end)`` per build pass, parents' before their children's
+        (the SAH top's levels, then the bottoms' levels counted from each cluster's root; for
+        :func:`refit`).
     """
 
     box: Array
     child: Array
     order: Array
     root: Array
+    tri: Array
     depth: int = 1
     levels: tuple = ()
 
@@ -283,7 +289,7 @@ def build(vertices: np.ndarray, cluster: int = CLUSTER) -> BVH:
     return BVH(
         box=jnp.asarray(box), child=jnp.asarray(child[:max(n_nodes, 1)].astype(np.int32)),
         order=jnp.asarray(order.astype(np.int32)), root=jnp.asarray(np.int32(root)),
-        depth=int(depth), levels=tuple(levels),
+        tri=jnp.asarray(tris[order].reshape(n, 9)), depth=int(depth), levels=tuple(levels),
     )
 
 
@@ -353,7 +359,7 @@ def refit(bvh: BVH, vertices: Array) -> BVH:
         lo, hi = ref_box(refs, box)  # (k, 2, 3)
         level = jnp.concatenate([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]], axis=-1)
         box = box.at[first:end].set(level)
-    return BVH(box, bvh.child, bvh.order, bvh.root, bvh.depth, bvh.levels)
+    return BVH(box, bvh.child, bvh.order, bvh.root, tri.reshape(-1, 9), bvh.depth, bvh.levels)
 
 
 # --------------------------------------------------------------------------
@@ -391,6 +397,18 @@ TIE_BITS = 0xF
 #: 1.1-1.4 s, 2 048 1.2-1.5 s, 4 096 1.8-3.3 s; one batch of 65 536 9.7 s and
 #: brute force 2.3-2.6 s.
 BATCH = 1024
+
+
+def corner_test(method: str):
+    """``TESTS[method]`` on rows of corners (``BVH.tri``): each lane's table row made from the
+    corners it gathered (Möller-Trumbore's edges are two subtractions; watertight reads corners)."""
+    make, test = TABLES[method], TESTS[method]
+
+    def run(cols, r, shared):
+        rows = make(jnp.stack(cols, axis=-1).reshape(-1, 3, 3), None)
+        return test([rows[:, c] for c in range(rows.shape[1])], r, shared)
+
+    return run
 
 
 def traverse(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool):
@@ -691,14 +709,14 @@ class BVHIntersector:
         return scene.replace(triangles=empty, bvh=None)
 
     def _table(self, scene):
-        return TABLES[self.method](scene.triangles.vertices[scene.bvh.order], None)
+        return scene.bvh.tri
 
     def closest(self, scene, o: V3, d: V3, rows=None) -> geometry.Hit:
         """The nearest hit of rays ``o + t d`` (``rows`` is ignored)."""
         if getattr(scene, "bvh", None) is None or not scene.triangles.count:
             return self._brute.closest(scene, o, d)
         o, d = as_v3(o), as_v3(d)
-        t, prim = traverse(scene.bvh, self._table(scene), TESTS[self.method], o, d, jnp.inf, any_hit=False)
+        t, prim = traverse(scene.bvh, self._table(scene), corner_test(self.method), o, d, jnp.inf, any_hit=False)
         if scene.has_spheres:
             sph = self._brute.closest(self._spheres_only(scene), o, d)
             closer = sph.t < t  # spheres' ids follow the triangles', so a tie keeps the triangle
@@ -711,12 +729,12 @@ class BVHIntersector:
         if getattr(scene, "bvh", None) is None or not scene.triangles.count:
             return self._brute.occluded(scene, o, d, t_max)
         o, d = as_v3(o), as_v3(d)
-        _, prim = traverse(scene.bvh, self._table(scene), TESTS[self.method], o, d, t_max, any_hit=True)
+        _, prim = traverse(scene.bvh, self._table(scene), corner_test(self.method), o, d, t_max, any_hit=True)
         blocked = prim >= 0
         if scene.has_spheres:
             blocked = blocked | self._brute.occluded(self._spheres_only(scene), o, d, t_max)
         return blocked
 
 
-__all__ = ["BATCH", "BINS", "BVH", "BVHIntersector", "CLUSTER", "LANES", "LEAF", "build", "refit", "sah_cost", "traverse",
+__all__ = ["BATCH", "BINS", "BVH", "BVHIntersector", "CLUSTER", "corner_test", "LANES", "LEAF", "build", "refit", "sah_cost", "traverse",
            "traverse_batch", "traverse_batches", "traverse_pool"]
