@@ -1,33 +1,39 @@
 """A bounding volume hierarchy over the scene's triangles: built once on the host, traversed in JAX.
 
-**Build** (:func:`build`, NumPy, no Python loop per node): a binary BVH with
-binned surface-area-heuristic splits (Wald 2007), built top-down one *level*
-at a time. Each level treats all of its nodes together: the triangles of a
-node are a contiguous range of one permutation, so centroid bounds are
-``reduceat``s, the bins of every node are filled by one ``ufunc.at`` per
-coordinate, and the partition is a stable, cumsum-ranked scatter. Splits are
-along each node's longest centroid axis with :data:`BINS` bins; a node whose
-centroids cannot be separated (all in one bin) is split at its median; a
-range of at most :data:`LEAF` triangles becomes a leaf.
+**Build** (:func:`build`, NumPy, no Python loop per node): the triangles
+sorted by the Morton codes of their box centres and cut at the codes' bits
+into clusters of at most :data:`CLUSTER` triangles (subtrees of a linear BVH,
+Karras 2012); a binary tree over the clusters with binned surface-area-heuristic
+splits (Wald 2007), built top-down one *level* at a time (all of a level's
+ranges together: centroid bounds are ``reduceat``s, the bins of every range are
+filled by one ``ufunc.at`` per coordinate, the partition is a stable,
+cumsum-ranked scatter); below each cluster, splits at its Morton bits down to
+leaves of at most :data:`LEAF` triangles. Boxes are computed bottom up. At 1e6
+triangles this takes about a second where SAH over every triangle took about
+ten, for a tree whose SAH cost is a few per cent higher (``docs/performance.md``).
 
 **Layout** (:class:`BVH`, flat arrays in the scene pytree): node ``i`` stores
 the boxes of its *two children* (``box (Nn, 12)``: lo and hi of child 0, then
 of child 1) and their references (``child (Nn, 2)``): ``>= 0`` an inner node,
 ``< 0`` a leaf ``~(first << 3 | count)`` of ``count`` triangles starting at
 ``first`` in BVH order. ``order (T,)`` maps BVH order to the scene's triangle
-ids. Children's boxes in the parent mean one gather per visited node tests
-both children.
+ids and ``tri (T, 9)`` holds the corners in BVH order. Children's boxes in the
+parent mean one gather per visited node tests both children.
 
-**Traversal** (:class:`BVHIntersector`): all rays of a batch walk the tree in
-lock step, one node per iteration of a ``while_loop`` that runs until every
-ray is done (XLA:CPU has no per-lane control flow; each iteration is a few
-gathers and elementwise passes over the batch). A ray at an inner node
-tests both child boxes, goes to the nearer one it hits and pushes the other
-on its own short stack (``(N, depth)``, depth the tree's, static); at a leaf
-it tests the leaf's triangles (:data:`LEAF` slots, masked past ``count``)
-and pops. Closest-hit queries clip boxes by the best ``t`` so far; shadow
-queries stop a ray at its first hit before ``t_max``. Spheres (few, in every
-scene jaxrt draws) are left to the brute-force loop and merged.
+**Traversal** (:func:`traverse`, :class:`BVHIntersector`): XLA:CPU has no
+per-lane control flow, so rays walk the tree in lanes, one step per trip of a
+``while_loop``, each trip a few gathers and elementwise passes over the lanes.
+A lane at an inner node tests both child boxes, goes to the nearer one it hits
+and pushes the other on its own stack (``(lanes, depth)``, depth static); at a
+leaf it tests one triangle a trip, then pops. Closest-hit queries clip boxes by
+the best ``t`` so far; shadow queries stop at their first hit before ``t_max``.
+:func:`traverse_pool` (what :func:`traverse` runs) keeps :data:`LANES` lanes
+busy from a queue of all the call's rays: a lane whose ray is done writes its
+answer and takes the next ray, so a trip is not paid for finished rays.
+:func:`traverse_batches`, the simpler walk beside it, runs fixed batches of
+:data:`BATCH` rays in lock step, each until its slowest ray is done (3-4 times
+slower at 1e6 triangles: most lanes idle). Spheres (few, in every scene jaxrt
+draws) are left to the brute-force loop and merged.
 
 The BVH is a function of the vertices it was built from. Moving vertices
 (gradients, :func:`jaxrt.lights.move_area_light`) without rebuilding would
