@@ -54,9 +54,20 @@ def frame(scene, size: int, kernel: str):
     return fn, p.camera
 
 
-#: Past this many triangles even a 64 x 64 brute-force frame does not fit in memory (at 81 920 it
-#: asked XLA for 322 GB), so the BVH frame is not compared against one.
-SMALL_BRUTE_MAX = 25000
+#: Past this many triangles a 64 x 64 brute-force frame takes too much memory (at 81 920 it
+#: asked XLA for 322 GB, at 20 510 it peaked at 19.9 GB of RSS), so the BVH frame is not
+#: compared against one.
+SMALL_BRUTE_MAX = 6000
+
+
+def reset_peak_rss() -> None:
+    """Start this process's resident-set high-water mark afresh (Linux: ``clear_refs`` 5), so
+    that each row's peak is its own."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
 
 
 def main() -> None:
@@ -75,6 +86,7 @@ def main() -> None:
           "| brute / BVH | peak RSS MB | max abs diff |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k in args.sizes:
+        reset_peak_rss()
         scene = scene_with_sphere(k)
         n = scene.triangles.count
         verts = np.asarray(scene.triangles.vertices)
