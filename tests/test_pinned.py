@@ -31,6 +31,12 @@ PINNED = np.load(HERE / "pinned.npz")
 STOCHASTIC = {"fig29_stochastic"}
 
 
+def _renders_a_picture(image):
+    # What tests/test_scene.py's every-preset test asks of a preset; it leaves the
+    # presets rendered here with their default settings to this test (one compile each).
+    assert np.isfinite(image).all() and image.max() > 0
+
+
 def _close(image, ref, tol):
     return np.abs(image - ref) <= tol * np.maximum(1.0, np.abs(ref))
 
@@ -38,6 +44,7 @@ def _close(image, ref, tol):
 @pytest.mark.parametrize("name", sorted(set(make_pinned.CASES) - STOCHASTIC))
 def test_deterministic_presets_render_what_they_rendered(name):
     image = make_pinned.render_case(name)
+    _renders_a_picture(image)
     ref = PINNED[name]
     if name.endswith("_plain"):
         # The reference kernel now takes the renderer's one camera-ray formula
@@ -61,6 +68,7 @@ def test_deterministic_presets_render_what_they_rendered(name):
 @pytest.mark.parametrize("name", sorted(STOCHASTIC))
 def test_stochastic_presets_keep_their_statistics(name):
     image = make_pinned.render_case(name)
+    _renders_a_picture(image)
     assert abs(float(image.mean()) - float(PINNED[name].mean())) < 1e-4
     # Nearly every pixel draws the same branches: same numbers, same image.
     assert np.mean(np.abs(image - PINNED[name]).max(-1) < 1e-5) > 0.99

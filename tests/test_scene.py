@@ -1,5 +1,8 @@
 """scene.py: validation at the edge names the field and the fix; pytree structure."""
 
+import importlib.util
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -9,6 +12,20 @@ from jaxrt import SceneError, make_material, make_scene
 from jaxrt.scenes.cornell import cornell_triangles
 
 TRI = [[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]
+
+_spec = importlib.util.spec_from_file_location("make_pinned", Path(__file__).parent / "data" / "make_pinned.py")
+make_pinned = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(make_pinned)
+#: Presets tests/test_pinned.py renders with their own settings (48 x 48), asserting
+#: finite, non-black images as well as the pinned values.
+PINNED_AS_THEY_ARE = {preset for preset, changes, _ in make_pinned.CASES.values() if not changes}
+#: Presets the course notebooks render with their own settings at the size the notebook
+#: tests use (JAXRT_NOTEBOOK_SIZE=32, tests/test_notebooks.py): rendered at that size here,
+#: a preset's program is one compile for both (the persistent cache is shared), not two.
+NOTEBOOK_SIZE = 32
+IN_NOTEBOOKS = {"fig02", "fig03", "fig04", "fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig11", "fig12",
+                "fig13", "fig14", "fig15", "fig17", "fig22", "fig23", "fig24", "fig27", "fig28", "fig31", "fig32",
+                "fig35", "fig36"}
 
 
 def scene(**kw):
@@ -85,12 +102,17 @@ def test_unknown_preset_lists_the_known_ones():
         jaxrt.get_preset("fig99")
 
 
-@pytest.mark.parametrize("name", sorted(jaxrt.PRESETS))
+@pytest.mark.parametrize("name", sorted(set(jaxrt.PRESETS) - PINNED_AS_THEY_ARE))
 def test_every_preset_builds_and_renders_finite(name):
     # One test per preset, so pytest-xdist spreads their compiles over the workers and a
     # failure names the preset. Presets with the same scene shapes, kinds and settings
-    # (fig07-fig12, the camera moves) share one compiled program.
-    p = jaxrt.get_preset(name, 6, 6)
+    # (fig07-fig12, the camera moves) share one compiled program. The presets
+    # tests/test_pinned.py renders with their own settings are left to it: it checks
+    # the same (finite, not black) on its 48 x 48 renders, and a second compile of
+    # the same scene at 6 x 6 cost up to 70 s (fig39) in a cold CI run. Presets a
+    # notebook renders are rendered at its size (IN_NOTEBOOKS).
+    size = NOTEBOOK_SIZE if name in IN_NOTEBOOKS else 6
+    p = jaxrt.get_preset(name, size, size)
     image = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
     assert np.isfinite(image).all() and image.max() > 0, name
 
