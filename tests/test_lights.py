@@ -146,13 +146,16 @@ def test_penumbra_lies_between_black_and_unshadowed():
 
 
 def test_jittered_images_do_not_depend_on_chunks_or_devices():
-    p = jaxrt.get_preset("fig35", 20, 20)
+    # At the notebooks' size (32, as tests/test_scene.py renders fig35): the frame in one
+    # chunk is a program the suite compiles anyway.
+    p = jaxrt.get_preset("fig35", 32, 32)
     a = np.asarray(render(p.scene, p.camera, p.settings, 4))
     b = np.asarray(render(p.scene, p.camera, p.settings.replace(chunk_size=64), 4))
     np.testing.assert_array_equal(a, b)
     t1 = jaxrt.render_tiles(p.scene, p.camera, p.settings, tile_size=128, progress=False, seed=4)
     t2 = jaxrt.render_tiles(p.scene, p.camera, p.settings, tile_size=128, progress=False, seed=4, devices=jax.devices())
     np.testing.assert_array_equal(t1, t2)
+    np.testing.assert_array_equal(t1, a)
     assert np.abs(a - np.asarray(render(p.scene, p.camera, p.settings, 5))).max() > 0  # the seed matters
 
 
