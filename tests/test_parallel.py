@@ -28,8 +28,12 @@ def test_two_devices_are_available():
 def test_tiles_on_one_and_two_devices_are_bit_identical(fig29, branching):
     p = fig29
     s = p.settings.replace(branching=branching, spp=2)
-    one = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=128, progress=False, seed=5)
-    two = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=128, progress=False, seed=5, devices=jax.devices())
+    # Tiles of 256, as test_tiles_deal_pixels_...: the tree ignores spp, so its one-device
+    # tile program and its frame are that test's and the shard_map tests' (the same HLO,
+    # loaded from the persistent cache); only device 1 compiles anew.
+    one = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=256, progress=False, seed=5)
+    two = jaxrt.render_tiles(p.scene, p.camera, s, tile_size=256, progress=False, seed=5, devices=jax.devices())
+    assert parallel.tile_plan(33 * 31, 256, 2) == (4, 256)  # 1023 pixels: the last tile is padded
     np.testing.assert_array_equal(one, two)
     # Tiles and chunks are whole numbers of vector steps (render.CHUNK_ALIGN),
     # so a pixel rounds the same wherever it falls: equal to render()'s frame too.
@@ -103,16 +107,16 @@ def _ctrl_c_on_call(monkeypatch, name: str, call: int):
 
 
 def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
-    p = jaxrt.get_preset("fig14", 20, 20)
+    p = jaxrt.get_preset("fig14", 16, 16)  # the size of test_batch_over_cameras_...: its frame is compiled there
     render_module = _ctrl_c_on_call(monkeypatch, "_render_tile", 3)
     with pytest.raises(RenderInterrupted) as info:
-        render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=100, progress=False)
+        render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=64, progress=False)
     done = info.value.done
-    # Four tiles of 100 pixels, dealt: tile k holds the pixels k, k + 4, ...
+    # Four tiles of 64 pixels, dealt: tile k holds the pixels k, k + 4, ...
     # Tiles 0 and 1 finished before Ctrl-C came with the third call: they
     # are kept, nothing else is marked done.
-    assert done.sum() == 200
-    np.testing.assert_array_equal(done.reshape(-1), np.arange(400) % 4 < 2)
+    assert done.sum() == 128
+    np.testing.assert_array_equal(done.reshape(-1), np.arange(256) % 4 < 2)
     full = np.asarray(render(p.scene, p.camera, p.settings))
     np.testing.assert_array_equal(info.value.image[done], full[done])
 
@@ -137,10 +141,13 @@ def test_tiles_deal_pixels_so_each_tile_gets_a_share_of_the_glass(fig29):
 
 
 def test_ctrl_c_during_anti_aliasing_keeps_the_whole_frame(monkeypatch):
-    p = jaxrt.get_preset("fig28", 24, 24)
+    # fig28 is fig17's view with anti-aliasing: without it, at 32 x 32 and its own chunk size,
+    # its frame is the program test_whitted (smoked glass) and notebooks 08 and 09 compile;
+    # frames do not depend on the chunk size (test_antialias, test_whitted).
+    p = jaxrt.get_preset("fig28", 32, 32)
     s = p.settings.replace(aa="jittered:4", chunk_size=64)  # small batches: several of them
     render_module = _ctrl_c_on_call(monkeypatch, "_supersample_tile", 2)
-    plain = np.asarray(render(p.scene, p.camera, s.replace(aa="none")))
+    plain = np.asarray(render(p.scene, p.camera, p.settings.replace(aa="none")))
     with pytest.raises(RenderInterrupted) as info:
         render_module.render_tiles(p.scene, p.camera, s, progress=False)
     stop = info.value
