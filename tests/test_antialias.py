@@ -359,9 +359,10 @@ def test_render_applies_the_scheme_and_traces_only_the_mask():
     px = (pixel % 24)[:, None] + np.asarray(ox)
     py = (pixel // 24)[:, None] + np.asarray(oy)
     sample = np.broadcast_to(np.arange(1, 5), px.shape)
-    colours = render_points(p.scene, p.camera, p.settings, jnp.asarray(px.ravel(), jnp.float32),
-                            jnp.asarray(py.ravel(), jnp.float32), jnp.asarray(np.repeat(pixel, 4)), 0,
-                            jnp.asarray(sample.ravel()))
+    # Jitted: one program, where calling it op by op compiled some 180 small ones (~20 s cold).
+    points = jax.jit(lambda *a: render_points(p.scene, p.camera, p.settings, *a[:3], 0, a[3]))
+    colours = points(jnp.asarray(px.ravel(), jnp.float32), jnp.asarray(py.ravel(), jnp.float32),
+                     jnp.asarray(np.repeat(pixel, 4)), jnp.asarray(sample.ravel()))
     expected = (base.reshape(-1, 3)[pixel] + np.asarray(colours).reshape(-1, 4, 3).sum(1)) / 5
     # Rays of a different batch shape may round differently (fused multiply-adds): 1e-6 of values near 1.
     np.testing.assert_allclose(out.reshape(-1, 3)[pixel], expected, atol=1e-6)
@@ -370,21 +371,25 @@ def test_render_applies_the_scheme_and_traces_only_the_mask():
 def test_same_image_for_any_chunk_size_and_device_count():
     # Jittered AA draws random positions per (seed, pixel, sample) only, so
     # chunks, batches, tiles and devices give the image bit for bit.
-    scene = jaxrt.cornell_scene()
-    camera = jaxrt.make_camera(40, 40)
-    settings = jaxrt.Settings(aa="jittered:16")
+    # test_pinned's Cornell box at its size: the plain frame below is its program. The
+    # tiles on one and on two devices share their device-0 programs (one chunk size);
+    # the other chunk size is render()'s.
+    p = jaxrt.get_preset("cornell", 48, 48)
+    scene, camera = p.scene, p.camera
+    settings = p.settings.replace(aa="jittered:16")
     images = {
         "chunk 65536": jaxrt.render(scene, camera, settings.replace(chunk_size=65536), 3),
         "chunk 1024": jaxrt.render(scene, camera, settings.replace(chunk_size=1024), 3),
         "tiles, 1 device": jaxrt.render_tiles(scene, camera, settings, seed=3, tile_size=256, progress=False),
-        "tiles, 2 devices": jaxrt.render_tiles(scene, camera, settings.replace(chunk_size=1024), seed=3,
-                                               tile_size=256, progress=False, devices=jax.devices()[:2]),
+        "tiles, 2 devices": jaxrt.render_tiles(scene, camera, settings, seed=3, tile_size=256, progress=False,
+                                               devices=jax.devices()[:2]),
     }
+    assert settings.chunk_size == 65536
     first = np.asarray(images.pop("chunk 65536"))
     for name, image in images.items():
         np.testing.assert_array_equal(np.asarray(image), first, err_msg=name)
     assert len(jax.devices()) == 2
-    plain = np.asarray(jaxrt.render(scene, camera, jaxrt.Settings(), 3))
+    plain = np.asarray(jaxrt.render(scene, camera, p.settings, 3))
     assert (first != plain).any()  # the anti-aliased image is not the plain one
 
 
@@ -393,14 +398,16 @@ def test_every_pixel_in_one_pass_per_sample_equals_the_gathered_batches(scheme):
     """``:all`` traces sample k of every pixel in one pass; the masked path traces a
     batch of pixels' samples together. Same rays, so the same image up to the order
     of the sum (float32 rounding of values <= 1: 1e-6), for any chunking."""
-    p = jaxrt.get_preset("fig16", 20, 20)  # a mirror: the samples go through the bounce loop
+    # A mirror: the samples go through the bounce loop. test_pinned's fig16 at its size,
+    # so the plain frame is a program the suite compiles anyway.
+    p = jaxrt.get_preset("fig16", 48, 48)
     spec = aa.parse_aa(scheme + ":all")
     settings = p.settings.replace(aa=spec)
     dense = np.asarray(jaxrt.render(p.scene, p.camera, settings))
     plain = p.settings.replace(aa="none")
     frame = jaxrt.render(p.scene, p.camera, plain)
     trace = lambda px, py, pixel, sample: render_points(p.scene, p.camera, plain, px, py, pixel, 0, sample)  # noqa: E731
-    gathered = np.asarray(aa.supersample(frame, spec, trace, jnp.uint32(0), mask=jnp.ones((20, 20), bool)))
+    gathered = np.asarray(aa.supersample(frame, spec, trace, jnp.uint32(0), mask=jnp.ones((48, 48), bool)))
     np.testing.assert_allclose(dense, gathered, atol=1e-6)
     assert (dense != np.asarray(frame)).any()
     chunked = np.asarray(jaxrt.render(p.scene, p.camera, settings.replace(chunk_size=96)))
