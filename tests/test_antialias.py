@@ -398,16 +398,14 @@ def test_every_pixel_in_one_pass_per_sample_equals_the_gathered_batches(scheme):
     """``:all`` traces sample k of every pixel in one pass; the masked path traces a
     batch of pixels' samples together. Same rays, so the same image up to the order
     of the sum (float32 rounding of values <= 1: 1e-6), for any chunking."""
-    # A mirror: the samples go through the bounce loop. test_pinned's fig16 at its size,
-    # so the plain frame is a program the suite compiles anyway.
-    p = jaxrt.get_preset("fig16", 48, 48)
+    p = jaxrt.get_preset("fig16", 20, 20)  # a mirror: the samples go through the bounce loop
     spec = aa.parse_aa(scheme + ":all")
     settings = p.settings.replace(aa=spec)
     dense = np.asarray(jaxrt.render(p.scene, p.camera, settings))
     plain = p.settings.replace(aa="none")
     frame = jaxrt.render(p.scene, p.camera, plain)
     trace = lambda px, py, pixel, sample: render_points(p.scene, p.camera, plain, px, py, pixel, 0, sample)  # noqa: E731
-    gathered = np.asarray(aa.supersample(frame, spec, trace, jnp.uint32(0), mask=jnp.ones((48, 48), bool)))
+    gathered = np.asarray(aa.supersample(frame, spec, trace, jnp.uint32(0), mask=jnp.ones((20, 20), bool)))
     np.testing.assert_allclose(dense, gathered, atol=1e-6)
     assert (dense != np.asarray(frame)).any()
     chunked = np.asarray(jaxrt.render(p.scene, p.camera, settings.replace(chunk_size=96)))
@@ -431,13 +429,16 @@ def test_presets_of_section_9():
 
 
 def test_cli_aa_flag(tmp_path, capsys):
-    from jaxrt.cli import main
+    from jaxrt.cli import DEFAULT_TILE, main
 
     out = tmp_path / "a.npy"
     assert main(["render", "--scene", "fig14", "--width", "12", "--height", "10", "--out", str(out),
                  "--aa", "jittered:4", "--no-progress"]) == 0
     p = jaxrt.get_preset("fig14", 12, 10)
-    expected = np.asarray(jaxrt.render(p.scene, p.camera, p.settings.replace(aa="jittered:4")))
+    # render_tiles at the CLI's tile size, as the CLI renders: its programs, not a third one
+    # (render_tiles gives render()'s image bit for bit: test_same_image_for_any_chunk_size_...).
+    expected = jaxrt.render_tiles(p.scene, p.camera, p.settings.replace(aa="jittered:4"), progress=False,
+                                  tile_size=DEFAULT_TILE)
     np.testing.assert_array_equal(np.load(out), expected)
     capsys.readouterr()
     assert main(["render", "--scene", "fig14", "--out", str(out), "--aa", "jittered:0"]) == 2
