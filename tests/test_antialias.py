@@ -359,9 +359,10 @@ def test_render_applies_the_scheme_and_traces_only_the_mask():
     px = (pixel % 24)[:, None] + np.asarray(ox)
     py = (pixel // 24)[:, None] + np.asarray(oy)
     sample = np.broadcast_to(np.arange(1, 5), px.shape)
-    colours = render_points(p.scene, p.camera, p.settings, jnp.asarray(px.ravel(), jnp.float32),
-                            jnp.asarray(py.ravel(), jnp.float32), jnp.asarray(np.repeat(pixel, 4)), 0,
-                            jnp.asarray(sample.ravel()))
+    # Jitted: one program, where calling it op by op compiled some 180 small ones (~20 s cold).
+    points = jax.jit(lambda *a: render_points(p.scene, p.camera, p.settings, *a[:3], 0, a[3]))
+    colours = points(jnp.asarray(px.ravel(), jnp.float32), jnp.asarray(py.ravel(), jnp.float32),
+                     jnp.asarray(np.repeat(pixel, 4)), jnp.asarray(sample.ravel()))
     expected = (base.reshape(-1, 3)[pixel] + np.asarray(colours).reshape(-1, 4, 3).sum(1)) / 5
     # Rays of a different batch shape may round differently (fused multiply-adds): 1e-6 of values near 1.
     np.testing.assert_allclose(out.reshape(-1, 3)[pixel], expected, atol=1e-6)
@@ -370,21 +371,25 @@ def test_render_applies_the_scheme_and_traces_only_the_mask():
 def test_same_image_for_any_chunk_size_and_device_count():
     # Jittered AA draws random positions per (seed, pixel, sample) only, so
     # chunks, batches, tiles and devices give the image bit for bit.
-    scene = jaxrt.cornell_scene()
-    camera = jaxrt.make_camera(40, 40)
-    settings = jaxrt.Settings(aa="jittered:16")
+    # test_pinned's Cornell box at its size: the plain frame below is its program. The
+    # tiles on one and on two devices share their device-0 programs (one chunk size);
+    # the other chunk size is render()'s.
+    p = jaxrt.get_preset("cornell", 48, 48)
+    scene, camera = p.scene, p.camera
+    settings = p.settings.replace(aa="jittered:16")
     images = {
         "chunk 65536": jaxrt.render(scene, camera, settings.replace(chunk_size=65536), 3),
         "chunk 1024": jaxrt.render(scene, camera, settings.replace(chunk_size=1024), 3),
         "tiles, 1 device": jaxrt.render_tiles(scene, camera, settings, seed=3, tile_size=256, progress=False),
-        "tiles, 2 devices": jaxrt.render_tiles(scene, camera, settings.replace(chunk_size=1024), seed=3,
-                                               tile_size=256, progress=False, devices=jax.devices()[:2]),
+        "tiles, 2 devices": jaxrt.render_tiles(scene, camera, settings, seed=3, tile_size=256, progress=False,
+                                               devices=jax.devices()[:2]),
     }
+    assert settings.chunk_size == 65536
     first = np.asarray(images.pop("chunk 65536"))
     for name, image in images.items():
         np.testing.assert_array_equal(np.asarray(image), first, err_msg=name)
     assert len(jax.devices()) == 2
-    plain = np.asarray(jaxrt.render(scene, camera, jaxrt.Settings(), 3))
+    plain = np.asarray(jaxrt.render(scene, camera, p.settings, 3))
     assert (first != plain).any()  # the anti-aliased image is not the plain one
 
 
@@ -424,13 +429,16 @@ def test_presets_of_section_9():
 
 
 def test_cli_aa_flag(tmp_path, capsys):
-    from jaxrt.cli import main
+    from jaxrt.cli import DEFAULT_TILE, main
 
     out = tmp_path / "a.npy"
     assert main(["render", "--scene", "fig14", "--width", "12", "--height", "10", "--out", str(out),
                  "--aa", "jittered:4", "--no-progress"]) == 0
     p = jaxrt.get_preset("fig14", 12, 10)
-    expected = np.asarray(jaxrt.render(p.scene, p.camera, p.settings.replace(aa="jittered:4")))
+    # render_tiles at the CLI's tile size, as the CLI renders: its programs, not a third one
+    # (render_tiles gives render()'s image bit for bit: test_same_image_for_any_chunk_size_...).
+    expected = jaxrt.render_tiles(p.scene, p.camera, p.settings.replace(aa="jittered:4"), progress=False,
+                                  tile_size=DEFAULT_TILE)
     np.testing.assert_array_equal(np.load(out), expected)
     capsys.readouterr()
     assert main(["render", "--scene", "fig14", "--out", str(out), "--aa", "jittered:0"]) == 2
