@@ -84,6 +84,21 @@ def _seconds(name):
     return parse
 
 
+def _number(name):
+    """An argparse type: a finite number (its range is the setting's, checked by ``Settings``)."""
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number, got {text}")
+        return value
+
+    return parse
+
+
 def _aa_spec(text):
     from .antialias import parse_aa
     from .scene import SceneError
@@ -185,7 +200,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sampler", choices=("independent", "sobol"), default=None,
                    help="path tracer: independent random numbers (default) or Owen-scrambled Sobol")
     r.add_argument("--time", type=_seconds("--time"), default=None, metavar="SECONDS",
-                   help="path tracer: stop after the pass that ends past this time budget")
+                   help="path tracer and photon mapper: stop after the pass that ends past this time budget")
+    r.add_argument("--photons", type=_positive_int("--photons"), default=None,
+                   help="photon mapper: photons emitted per pass (64 to 16777216; default 65536)")
+    r.add_argument("--photon-passes", type=_positive_int("--photon-passes"), default=None, metavar="N",
+                   help="photon mapper: passes, each one camera sample per pixel and a photon pass "
+                        "(default from the scene, 16); with --time, at most this many")
+    r.add_argument("--photon-radius", type=_number("--photon-radius"), default=None, metavar="R",
+                   help="photon mapper: initial gather radius in world units (the box is 2 wide); "
+                        "0 (default) picks a hundredth of the scene's size")
+    r.add_argument("--photon-alpha", type=_number("--photon-alpha"), default=None, metavar="ALPHA",
+                   help="photon mapper: share of each pass's new photons a pixel keeps, in (0, 1) "
+                        "(default 2/3); smaller shrinks the radius faster")
     r.add_argument("--model", choices=("report", "physical"), default=None,
                    help="the report's formulas, or Lambert and exact Fresnel")
     r.add_argument("--lights", default=None, metavar="uniform:NxM|jittered:NxM",
@@ -281,6 +307,8 @@ SETTINGS_FLAGS = {
     "integrator": "--integrator", "method": "--method", "kernel": "--kernel", "max_bounces": "--max-bounces", "min_weight": "--min-weight",
     "branching": "--branching", "slots": "--slots", "spp": "--spp", "model": "--model", "aa": "--aa",
     "max_depth": "--max-depth", "rr_depth": "--rr-depth", "strategy": "--strategy", "sampler": "--sampler",
+    "photons": "--photons", "photon_passes": "--photon-passes", "photon_radius": "--photon-radius",
+    "photon_alpha": "--photon-alpha",
 }
 
 
@@ -442,7 +470,16 @@ def ignored_flags(args, preset, settings) -> list[str]:
         return [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is not None]
 
     out = []
-    if settings.integrator == "path":
+    photon_flags = given("photons", "photon_passes", "photon_radius", "photon_alpha")
+    if photon_flags and settings.integrator != "photon":
+        out.append(f"{', '.join(photon_flags)} {'has' if len(photon_flags) == 1 else 'have'} no effect with "
+                   f"the {settings.integrator} integrator; add --integrator photon --model physical")
+    if settings.integrator == "photon":
+        flags = given("max_bounces", "min_weight", "branching", "slots", "spp")
+        if flags:
+            out.append(f"{', '.join(flags)} {'has' if len(flags) == 1 else 'have'} no effect on the photon "
+                       "mapper (one camera sample per pass); use --photon-passes and --max-depth")
+    elif settings.integrator == "path":
         pass  # every path bounces and samples: --spp and --min-weight count
     elif not kinds.has("mirror", "glass", "glass_fresnel", "semi_specular"):
         flags = given("max_bounces", "min_weight", "branching", "slots", "spp")
@@ -561,10 +598,8 @@ def _render(args) -> int:
         return _render_frames(args, preset, settings)
     if args.time_sweep:
         return _render_time_sweep(args, preset, settings)
-    if settings.integrator == "path":
+    if settings.integrator in ("path", "photon"):
         return _render_progressive(args, preset, settings)
-    if settings.integrator == "photon":
-        return _render_photon(args, preset, settings)
     devices = None
     if args.devices:
         devices = jax.devices()[: args.devices]
@@ -599,64 +634,54 @@ def pass_spp(total: int) -> int:
 
 
 def _render_progressive(args, preset, settings) -> int:
-    """``--integrator path``: passes of samples with a progress bar, ``--time`` as a budget,
-    Ctrl-C writes the running mean (a whole image of fewer samples)."""
+    """``--integrator path`` or ``photon``: passes with a progress bar (samples per pixel, or the
+    photon mapper's passes), ``--time`` as a budget, Ctrl-C writes the estimate so far (a whole
+    image of fewer samples or passes); the photon mapper's passes run on ``--devices``."""
     from tqdm.auto import tqdm
 
     from .progressive import progressive
 
-    total = args.spp if args.spp is not None else (None if args.time is not None else settings.spp)
-    per = pass_spp(total) if total is not None else min(settings.spp, PASS_SPP)
-    settings = settings.replace(spp=per)
+    mesh = None
+    if settings.integrator == "photon":
+        total = args.photon_passes if args.photon_passes is not None else (
+            None if args.time is not None else settings.photon_passes)
+        per, unit = 1, "pass"
+        if args.devices:
+            from .parallel import make_mesh
+            from .scene import SceneError
+
+            try:
+                mesh = make_mesh(args.devices)
+            except SceneError as e:
+                raise _UsageError(f"--devices: {str(e).removeprefix('devices: ')}") from None
+    else:
+        total = args.spp if args.spp is not None else (None if args.time is not None else settings.spp)
+        per, unit = pass_spp(total) if total is not None else min(settings.spp, PASS_SPP), "spp"
+        settings = settings.replace(spp=per)
     start = time.perf_counter()
     last = None
-    with tqdm(total=total, unit="spp", disable=args.no_progress, desc="path") as bar:
+
+    def done(p):
+        if settings.integrator == "photon":
+            return f"{p.passes} passes of {settings.photons} photons"
+        return f"{p.samples} spp"
+
+    with tqdm(total=total, unit=unit, disable=args.no_progress, desc=settings.integrator) as bar:
         try:
             for last in progressive(preset.scene, preset.camera, settings, args.seed, spp=total,
-                                    seconds=args.time):
+                                    seconds=args.time, mesh=mesh):
                 bar.update(per)
         except KeyboardInterrupt:
             if last is None:
                 print("jaxrt: interrupted before the first pass was finished; nothing written", file=sys.stderr)
                 return 130
             path, _ = _write(args, last.image, {})
-            print(f"jaxrt: interrupted: the mean of {last.samples} spp -> {path}", file=sys.stderr)
+            print(f"jaxrt: interrupted: the estimate of {done(last)} -> {path}", file=sys.stderr)
             return 130
     path, _ = _write(args, last.image, {})
     seconds = time.perf_counter() - start
-    print(f"{preset.name}: {preset.camera.width}x{preset.camera.height}, {last.samples} spp in {seconds:.2f} s -> {path}",
+    print(f"{preset.name}: {preset.camera.width}x{preset.camera.height}, {done(last)} in {seconds:.2f} s -> {path}",
           file=sys.stderr)
-    return 0
-
-
-def _render_photon(args, preset, settings) -> int:
-    """``--integrator photon``: the photon mapper's passes over the whole image with a progress
-    bar, ``--time`` as a budget (the pass running then is finished), Ctrl-C writes the estimate
-    of the passes done (docs/photon-mapping.md)."""
-    from tqdm.auto import tqdm
-
-    from .integrators import photon
-
-    total = None if args.time is not None else settings.photon_passes
-    start = time.perf_counter()
-    last = None
-    with tqdm(total=total, unit="pass", disable=args.no_progress, desc="photon") as bar:
-        try:
-            for last in photon.passes(preset.scene, preset.camera, settings, args.seed, count=total or 0):
-                bar.update(1)
-                if args.time is not None and time.perf_counter() - start >= args.time:
-                    break
-        except KeyboardInterrupt:
-            if last is None:
-                print("jaxrt: interrupted before the first pass was finished; nothing written", file=sys.stderr)
-                return 130
-            path, _ = _write(args, last[1], {})
-            print(f"jaxrt: interrupted: the estimate of {last[0]} passes -> {path}", file=sys.stderr)
-            return 130
-    path, _ = _write(args, last[1], {})
-    seconds = time.perf_counter() - start
-    print(f"{preset.name}: {preset.camera.width}x{preset.camera.height}, {last[0]} passes of "
-          f"{settings.photons} photons in {seconds:.2f} s -> {path}", file=sys.stderr)
     return 0
 
 

@@ -74,6 +74,10 @@ def test_method_flag_selects_the_triangle_test(tmp_path, capsys):
         (["--exposure", "nan"], "--exposure must be between -64 and 64 stops"),
         (["--exposure", "bright"], "--exposure must be a number of stops"),
         (["--aov", "depth,colour"], "argument --aov: unknown output 'colour'; give a comma-separated list"),
+        (["--photons", "many"], "--photons must be a whole number"),
+        (["--photon-passes", "0"], "--photon-passes must be at least 1"),
+        (["--photon-radius", "wide"], "--photon-radius must be a number"),
+        (["--photon-alpha", "inf"], "--photon-alpha must be a finite number"),
     ],
 )
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, args, message):
@@ -324,6 +328,9 @@ def test_devices_with_frames_is_refused(tmp_path, capsys, no_work):
         (["--spp", "100000000"], "--spp: 100000000 is out of range"),
         (["--slots", "1000"], "--slots: 1000 is out of range"),
         (["--lights", "jittered:4"], "--lights: 'jittered:4' is not a light grid"),
+        (["--photons", "10"], "--photons: 10 is out of range; use a whole number in 64..16777216"),
+        (["--photon-radius", "-0.1"], "--photon-radius: -0.1 is out of range"),
+        (["--photon-alpha", "1"], "--photon-alpha: 1.0 is out of range; use a number in (0, 1)"),
     ],
 )
 def test_settings_errors_name_the_flag(tmp_path, capsys, fake_render, args, message):
@@ -397,3 +404,53 @@ def test_aovs_as_exr_layers_and_as_files_beside_a_png(tmp_path, capsys):
     assert run(capsys, *base, "--aov", "albedo", "-o", str(tmp_path / "b.png"))[0] == 0
     np.testing.assert_array_equal(load_layers(tmp_path / "b.albedo.exr")["albedo"],
                                   render_aovs(p.scene, p.camera, ("albedo",))["albedo"])
+
+
+@pytest.fixture
+def fake_passes(monkeypatch):
+    """Replace jaxrt.progressive.progressive by two passes of known images (0.25, then 0.5),
+    then Ctrl-C if ``.interrupt``; ``.calls`` records what the CLI asked for."""
+    from types import SimpleNamespace
+
+    from jaxrt import progressive as module
+
+    fake = SimpleNamespace(calls=[], interrupt=False)
+
+    def passes(scene, camera, settings, seed=0, *, spp=None, seconds=None, callback=None, mesh=None):
+        fake.calls.append(dict(settings=settings, spp=spp, seconds=seconds, devices=None if mesh is None else mesh.size))
+        for k in (1, 2):
+            yield module.Progress(np.full((camera.height, camera.width, 3), 0.25 * k, np.float32), k, k, 0.1 * k)
+        if fake.interrupt:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(module, "progressive", passes)
+    return fake
+
+
+def test_photon_flags_reach_the_photon_mapper_and_ctrl_c_keeps_the_estimate(tmp_path, capsys, fake_passes):
+    base = ["render", "--scene", "fig29_caustics", *SIZE, "--no-progress"]
+    code, _, err = run(capsys, *base, "-o", str(tmp_path / "a.npy"), "--photons", "1024", "--photon-passes", "3",
+                       "--photon-radius", "0.02", "--photon-alpha", "0.5", "--time", "5", "--devices", "2")
+    assert code == 0, err
+    (call,) = fake_passes.calls
+    s = call["settings"]
+    assert (s.integrator, s.photons, s.photon_passes, s.photon_radius, s.photon_alpha) == (
+        "photon", 1024, 3, 0.02, 0.5)
+    assert (call["spp"], call["seconds"], call["devices"]) == (3, 5.0, 2)
+    assert "2 passes of 1024 photons" in err
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), 0.5)  # the last estimate
+    # --time alone: passes until the budget; Ctrl-C writes the estimate of the passes done
+    fake_passes.interrupt = True
+    code, _, err = run(capsys, *base, "-o", str(tmp_path / "b.npy"), "--time", "5")
+    assert code == 130 and "interrupted: the estimate of 2 passes of 65536 photons" in err, err
+    assert fake_passes.calls[-1]["spp"] is None and fake_passes.calls[-1]["devices"] is None
+    np.testing.assert_array_equal(np.load(tmp_path / "b.npy"), 0.5)
+
+
+def test_photon_flags_without_the_photon_mapper_are_named(tmp_path, capsys, fake_render, fake_passes):
+    code, _, err = run(capsys, "render", "--scene", "fig29", *SIZE, "-o", str(tmp_path / "x.png"), "--photons", "128")
+    assert code == 0 and "--photons has no effect with the auto integrator; add --integrator photon" in err, err
+    code, _, err = run(capsys, "render", "--scene", "fig29_caustics", *SIZE, "-o", str(tmp_path / "x.png"),
+                       "--spp", "4")
+    assert code == 0 and "--spp has no effect on the photon mapper" in err, err
+    assert len(fake_render) == 1 and len(fake_passes.calls) == 1

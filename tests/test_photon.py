@@ -14,6 +14,8 @@ import pytest
 import jaxrt
 from jaxrt.camera import camera_rays
 from jaxrt.integrators import photon
+from jaxrt.parallel import make_mesh
+from jaxrt.progressive import progressive
 from jaxrt.scene import make_material, make_scene
 from jaxrt.settings import Settings, SettingsError
 
@@ -137,6 +139,37 @@ def test_render_matches_the_image_passes_for_any_chunking(small_radius):
     _, image, _ = small_radius
     rendered = np.asarray(jaxrt.render(mirror_scene(), mirror_camera(), MIRROR))
     np.testing.assert_allclose(rendered, image, rtol=2e-5, atol=1e-7)
+
+
+def test_progressive_runs_the_photon_passes_with_its_bounds(small_radius):
+    # jaxrt.progressive with the photon integrator: `spp` counts passes and each image is the
+    # estimate so far: the same compiled pass and the same numbers as photon.passes (bit for bit).
+    _, image, _ = small_radius
+    seen = []
+    out = list(progressive(mirror_scene(), mirror_camera(), MIRROR, seed=0, spp=16, callback=seen.append))
+    assert [p.passes for p in out] == list(range(1, 17)) and [p.samples for p in out] == list(range(1, 17))
+    assert len(seen) == 16
+    np.testing.assert_array_equal(out[-1].image, image)
+    # a time budget ends after the pass that crosses it (here the first), unbounded otherwise
+    assert [p.passes for p in progressive(mirror_scene(), mirror_camera(), MIRROR, seed=0, seconds=1e-9)] == [1]
+    with pytest.raises(jaxrt.scene.SceneError, match="photon mapper's only"):
+        next(progressive(mirror_scene(), mirror_camera(), MIRROR.replace(integrator="path"), mesh=make_mesh(1)))
+
+
+def test_one_and_two_devices_give_the_same_image(small_radius):
+    # Two devices trace half the photons each and exchange them (the map is the one device's,
+    # in photon order), then run half the pixels each. XLA compiles the partitioned program
+    # apart from the one-device one and may contract multiply-adds differently, so float32
+    # rounding is allowed (measured: bit-identical). Two passes: the second uses the
+    # first's shrunken radii, so the state carried between passes is checked too.
+    scene, camera = mirror_scene(), mirror_camera()
+    one = list(photon.passes(scene, camera, MIRROR, seed=0, count=2))
+    two = list(photon.passes(scene, camera, MIRROR, seed=0, count=2, mesh=make_mesh(2)))
+    for (_, a, sa), (_, b, sb) in zip(one, two):
+        np.testing.assert_allclose(b, a, rtol=2e-6, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(sb.count), np.asarray(sa.count), rtol=2e-6)
+        np.testing.assert_allclose(np.asarray(sb.radius), np.asarray(sa.radius), rtol=2e-6)
+    assert float(np.asarray(one[-1][2].count).min()) > 0  # photons reached every pixel: a real check
 
 
 # --------------------------------------------------------------------------

@@ -193,12 +193,16 @@ def _hash(cell: Array, table: int) -> Array:
     return (h & jnp.uint32(table - 1)).astype(jnp.int32)
 
 
-def trace_photons(scene, settings, intersector, table, lt, seed, index):
+def trace_photons(scene, settings, intersector, table, lt, seed, index, pid=None):
     """Trace pass ``index``'s photons: ``(position, direction, flux, stored)``, each ``(D - 1, P)``
     (``D`` = :func:`depth_bound`): photon ``p``'s hit after its ``j + 1``-th bounce (the last
-    segment's BSDF sample is drawn and unused: one loop body for every depth)."""
-    P, D = settings.photons, depth_bound(settings)
-    pid = jnp.arange(P, dtype=jnp.uint32)
+    segment's BSDF sample is drawn and unused: one loop body for every depth).
+
+    ``pid`` ``(P,)`` uint32: the photons to trace (default all ``settings.photons`` of them);
+    ids from ``settings.photons`` on are padding, traced but never stored."""
+    D = depth_bound(settings)
+    pid = jnp.arange(settings.photons, dtype=jnp.uint32) if pid is None else pid
+    P = pid.shape[0]
     key = jnp.asarray(seed, jnp.uint32) ^ jnp.uint32(PHOTON_SEED)
     sample = jnp.broadcast_to(jnp.asarray(index, jnp.uint32), (P,))
 
@@ -208,7 +212,7 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index):
     (u_pick, u_side), (u1, u2), (u3, u4) = u(0), u(1), u(2)
     o, d, beta, n = emit(scene, table, lt, u_pick, u_side, u1, u2, u3, u4)
     o = o + n * (1e-4 * (1.0 + jnp.maximum(jnp.maximum(jnp.abs(o.x), jnp.abs(o.y)), jnp.abs(o.z))))
-    alive = _max3(beta) > 0
+    alive = (_max3(beta) > 0) & (pid < settings.photons)
     third = "rough_dielectric" in _kinds(scene)
 
     def step(j, carry):
@@ -248,10 +252,25 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index):
     return pos, dirs, V3(*(jnp.where(stored, c, 0.0) for c in flux)), stored
 
 
-def photon_map(scene, settings, intersector, table, lt, seed, index, size=None) -> PhotonMap:
+def photon_map(scene, settings, intersector, table, lt, seed, index, size=None, axis: str | None = None
+               ) -> PhotonMap:
     """Pass ``index``'s photons in a hashed uniform grid of cells of side ``size`` (at least the
-    largest gather radius; default the initial radius)."""
-    pos, dirs, flux, stored = trace_photons(scene, settings, intersector, table, lt, seed, index)
+    largest gather radius; default the initial radius).
+
+    ``axis``: inside ``jax.shard_map`` over a mesh axis of that name, each device traces
+    its share of the photons (ids ``i * ceil(P / n) ..``) and all devices gather them all,
+    in photon order: the same map as one device builds."""
+    if axis is None:
+        traced = trace_photons(scene, settings, intersector, table, lt, seed, index)
+    else:
+        n_dev = jax.lax.axis_size(axis)
+        share = -(-settings.photons // n_dev)
+        first = jax.lax.axis_index(axis).astype(jnp.uint32) * jnp.uint32(share)
+        mine = trace_photons(scene, settings, intersector, table, lt, seed, index,
+                             first + jnp.arange(share, dtype=jnp.uint32))
+        every = jax.tree.map(lambda a: jax.lax.all_gather(a, axis, axis=1, tiled=True), mine)
+        traced = jax.tree.map(lambda a: a[:, :settings.photons], every)  # the last device's padding off
+    pos, dirs, flux, stored = traced
     flat = lambda v: V3(*(c.reshape(-1) for c in v))  # noqa: E731
     pos, dirs, flux, stored = flat(pos), flat(dirs), flat(flux), stored.reshape(-1)
     S = stored.shape[0]
@@ -450,53 +469,83 @@ def run(scene, o: V3, d: V3, ctx: Context, passes: int | None = None) -> tuple[V
     return estimate(state, passes, settings.photons), state
 
 
-def image_pass(scene, camera, settings, seed, state: PixelState, index) -> PixelState:
+def image_pass(scene, camera, settings, seed, state: PixelState, index, mesh=None) -> PixelState:
     """Pass ``index`` over the whole image (traced): the new per-pixel state ``(H * W,)``.
 
     The grid's cells are the largest radius of ``state`` (so a state that
     starts from any radii, e.g. :func:`init_state` with ``radius`` replaced,
     runs the same program). ``index`` ``0 .. P - 1`` are the passes that
     ``jaxrt.render`` runs with ``photon_passes = P``.
+
+    ``mesh``: a 1-D :class:`jax.sharding.Mesh` (:func:`jaxrt.parallel.make_mesh`):
+    its devices trace a share of the photons each, exchange them (every
+    device holds the whole photon map) and run a contiguous share of the
+    pixels; ``state`` then has ``H * W`` rounded up to a multiple of the
+    device count (:func:`padded_pixels`). The image is the same for any
+    device count.
     """
     from ..accel import make_intersector
     from ..sampling import seed_word
 
-    n = camera.width * camera.height
-    pixel = jnp.arange(n, dtype=jnp.int32)
-    intersector = make_intersector(settings.kernel, settings.method, scene)
-    ctx = Context(settings, intersector, seed_word(seed) if not hasattr(seed, "dtype") else seed, pixel, 0,
-                  (camera, jnp.float32(0), jnp.float32(camera.height)), camera.position)
-    table = hit_table(scene)
-    lt = emitters.light_table(scene, table)
+    seed = seed_word(seed) if not hasattr(seed, "dtype") else seed
     index = jnp.asarray(index, jnp.uint32)
-    pm = photon_map(scene, settings, intersector, table, lt, ctx.seed, index, jnp.max(state.radius))
-    return pixel_pass(scene, table, lt, pm, state, camera_sampler(ctx), pixel, index, ctx)
+    size = jnp.max(state.radius)
+    intersector = make_intersector(settings.kernel, settings.method, scene)
+    axis = None if mesh is None else mesh.axis_names[0]
+
+    def local(scene, state, pixel, seed, index, size):
+        ctx = Context(settings, intersector, seed, pixel, 0, (camera, jnp.float32(0), jnp.float32(camera.height)),
+                      camera.position)
+        table = hit_table(scene)
+        lt = emitters.light_table(scene, table)
+        pm = photon_map(scene, settings, intersector, table, lt, seed, index, size, axis)
+        return pixel_pass(scene, table, lt, pm, state, camera_sampler(ctx), pixel, index, ctx)
+
+    n = state.radius.shape[0]
+    pixel = jnp.minimum(jnp.arange(n, dtype=jnp.int32), camera.width * camera.height - 1)
+    if mesh is None:
+        return local(scene, state, pixel, seed, index, size)
+    from jax.sharding import PartitionSpec
+
+    one, split = PartitionSpec(), PartitionSpec(axis)
+    fn = jax.shard_map(local, mesh=mesh, in_specs=(one, split, split, one, one, one), out_specs=split,
+                       check_vma=False)  # the per-device loops start from zeros not marked as varying
+    return fn(scene, state, pixel, seed, index, size)
 
 
-_image_pass_jit = jax.jit(image_pass, static_argnames="settings")
+_image_pass_jit = jax.jit(image_pass, static_argnames=("settings", "mesh"))
 
 
-def passes(scene, camera, settings, seed=0, count: int | None = None, radius: float | None = None):
+def padded_pixels(camera, mesh=None) -> int:
+    """Pixel states :func:`image_pass` keeps for ``camera``: ``H * W``, rounded up to a multiple
+    of the mesh's device count (the padding repeats the last pixel)."""
+    n = camera.width * camera.height
+    d = 1 if mesh is None else mesh.devices.size
+    return -(-n // d) * d
+
+
+def passes(scene, camera, settings, seed=0, count: int | None = None, radius: float | None = None, mesh=None):
     """Yield ``(k, image (H, W, 3) NumPy, state)`` after each of ``count`` passes (default
     ``settings.photon_passes``; ``0``: until the caller stops), one compiled pass for any count;
-    ``radius`` (traced) replaces
-    the initial radius. The image after ``P`` passes is ``jaxrt.render``'s with
-    ``photon_passes = P`` (the same photons and camera samples, up to float32 rounding)."""
-    import numpy as np
-
+    ``radius`` (traced) replaces the initial radius; ``mesh`` splits each pass over devices
+    (:func:`image_pass`; the same image). The image after ``P`` passes is ``jaxrt.render``'s
+    with ``photon_passes = P`` (the same photons and camera samples, up to float32 rounding).
+    ``jaxrt.progressive`` runs these passes with a time budget."""
     from ..sampling import seed_word
 
     count = settings.photon_passes if count is None else (count or None)
-    state = init_state(scene, settings, camera.width * camera.height)
+    n = camera.width * camera.height
+    state = init_state(scene, settings, padded_pixels(camera, mesh))
     if radius is not None:
         state = state._replace(radius=jnp.full_like(state.radius, radius))
     seed = seed_word(seed)
     k = 0
     while count is None or k < count:
-        state = _image_pass_jit(scene, camera, settings, seed, state, np.uint32(k))
+        state = _image_pass_jit(scene, camera, settings, seed, state, np.uint32(k), mesh)
         k += 1
-        image = estimate(state, k, settings.photons).stack()
-        yield k, np.asarray(image).reshape(camera.height, camera.width, 3), state
+        mine = state if state.radius.shape[0] == n else jax.tree.map(lambda a: a[:n], state)
+        image = estimate(mine, k, settings.photons).stack()
+        yield k, np.asarray(image).reshape(camera.height, camera.width, 3), mine
 
 
 class Photon:
@@ -521,6 +570,5 @@ class Photon:
         return colour
 
 
-__all__ = ["Photon", "PhotonMap", "PixelState", "estimate", "gather", "image_pass", "passes", "photon_map", "run",
-           "update",
-           "visible_points"]
+__all__ = ["Photon", "PhotonMap", "PixelState", "estimate", "gather", "image_pass", "padded_pixels", "passes",
+           "photon_map", "run", "update", "visible_points"]

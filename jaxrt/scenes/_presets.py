@@ -384,6 +384,13 @@ def _fig29_caustics(c):
     return scene.replace(void=jnp.zeros(3, jnp.float32)), camera, PHOTONS
 
 
+@_figure("fig17_caustics", "fig17's glass block and mirrors under its point light, physical model: the glass "
+                           "block's caustic by stochastic progressive photon mapping, 16 passes of 65536 photons")
+def _fig17_caustics(c):
+    scene, camera, _ = _fig17(c)
+    return scene, camera, PHOTONS  # fig17's void is already black
+
+
 def _soft(jittered: bool, n: int):
     def build(c):
         return cornell_scene(area_light=(n, n, jittered)), c, SHADOWS
@@ -432,6 +439,16 @@ def _fig38(c):
          (2000, 2000))
 def _fig39(c):
     return final_scene(16, 16, True), c, FINAL.replace(aa="jittered:16")
+
+
+@_figure("final_caustics", "fig39's closed room lit by its ceiling opening as a Lambertian area light, physical "
+                           "model: the caustics under the glass sphere and block by photon mapping, "
+                           "16 passes of 65536 photons")
+def _final_caustics(c):
+    # The opening's emitter is the light (the report's grid of point lights is its model's
+    # stand-in for it); the room is closed, so a void sky would only spend photons outside it.
+    scene = final_scene(1, 1, False).replace(void=jnp.zeros(3, jnp.float32))
+    return scene, c, PHOTONS
 
 
 #: The pool's water level (``+y`` points down: the floor is at 1, the ceiling at -1).
