@@ -91,7 +91,12 @@ def test_every_preset_builds_and_renders_finite(name):
     # failure names the preset. Presets with the same scene shapes, kinds and settings
     # (fig07-fig12, the camera moves) share one compiled program.
     p = jaxrt.get_preset(name, 6, 6)
-    image = np.asarray(jaxrt.render(p.scene, p.camera, p.settings))
+    settings = p.settings
+    if settings.integrator == "photon":
+        # the compile is what this checks; the preset's 16 passes of 65536 photons would add
+        # ~5-17 s of tracing each (tests/test_photon.py checks the photon mapper's numbers)
+        settings = settings.replace(photons=2048, photon_passes=2)
+    image = np.asarray(jaxrt.render(p.scene, p.camera, settings))
     assert np.isfinite(image).all() and image.max() > 0, name
 
 

@@ -362,9 +362,13 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
 
     o = V3(*(jnp.broadcast_to(c, (B,)) for c in o))
     z3 = V3(zero, zero, zero)
-    srf, it, here, o2, d2, beta2, direct, go = vertex(0, o, d, V3(one, one, one), z3, jnp.ones((B,), bool))
     strip = lambda s: s._replace(table=None, textures=None)  # noqa: E731
-    vp = (strip(srf), it.d, V3(one, one, one), here)
+    # The visible point's record starts as zeros of the shapes one vertex gives (eval_shape adds
+    # nothing to the program): the camera ray's vertex runs inside the loop, one copy of the code.
+    shapes = jax.eval_shape(lambda: (lambda r: (strip(r[0]), r[1].d))(
+        vertex(0, o, d, V3(one, one, one), z3, jnp.ones((B,), bool))))
+    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    vp = (blank[0], blank[1], V3(one, one, one), jnp.zeros((B,), bool))
 
     def cond(c):
         return (c[0] < D) & jnp.any(c[5])
@@ -378,10 +382,10 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
               V3(*(jnp.where(here, a, b) for a, b in zip(beta, vbeta))), found | here)
         return depth + 1, o2, d2, beta2, direct, go, vp
 
-    carry = (jnp.int32(1), o2, d2, beta2, direct, go, vp)
+    carry = (jnp.int32(0), o, d, V3(one, one, one), z3, jnp.ones((B,), bool), vp)
     _, _, _, _, direct, _, vp = jax.lax.while_loop(cond, body, carry)
     vsrf, vd, vbeta, found = vp
-    vsrf = vsrf._replace(table=table, textures=srf.textures, hit=found)
+    vsrf = vsrf._replace(table=table, textures=scene.textures, hit=found)
     vit = interaction(scene, vsrf, vd, "physical")
     return vsrf, vit, vbeta, direct
 
