@@ -5,6 +5,8 @@ settings) for a given image size; ``PRESETS`` maps names to them and
 ``jaxrt scenes`` lists them with their one-line descriptions.
 """
 
-from ._presets import PRESETS, Preset, at_time, cornell_scene, default_size, final_scene, get_preset, water_scene
+from ._presets import (PRESETS, Preset, at_time, cornell_scene, default_size, final_scene, get_preset,
+                       small_area_light, water_scene)
 
-__all__ = ["PRESETS", "Preset", "at_time", "cornell_scene", "default_size", "final_scene", "get_preset", "water_scene"]
+__all__ = ["PRESETS", "Preset", "at_time", "cornell_scene", "default_size", "final_scene", "get_preset",
+           "small_area_light", "water_scene"]

@@ -391,6 +391,28 @@ def _fig17_caustics(c):
     return scene, camera, PHOTONS  # fig17's void is already black
 
 
+def small_area_light(scene: Scene, side: float = 0.1) -> Scene:
+    """``scene`` with its point light replaced by a small area light of the same power: a
+    one-sided Lambertian square of side ``side`` (world units; the box is 2 wide) centred on
+    the point light and facing down (``+y``), of radiance ``L = P / (pi side^2)``.
+
+    For comparisons a path tracer can take part in: a point light's caustic through glass is a
+    path it never finds, a small area light's it finds by BSDF samples that happen to hit the
+    square (docs/photon-mapping.md)."""
+    from ..meshes import Mesh
+    from ..scene import add_meshes
+
+    if not (np.isfinite(side) and side > 0):
+        raise SceneError(f"side: expected a length > 0 in world units, got {side}")
+    p = np.asarray(scene.light.position, np.float64)
+    power = np.asarray(scene.light.power, np.float64)
+    h = side / 2
+    v = p + np.array([[-h, 0.0, -h], [-h, 0.0, h], [h, 0.0, h], [h, 0.0, -h]])
+    mesh = Mesh(v, np.array([[0, 1, 2], [0, 2, 3]]), name="small light")  # (v1 - v0) x (v2 - v0) along +y
+    radiance = tuple(float(x) for x in power / (np.pi * side * side))
+    return add_meshes(scene, [(mesh, make_material("emitter", (1.0, 1.0, 1.0), radiance=radiance))])
+
+
 def _soft(jittered: bool, n: int):
     def build(c):
         return cornell_scene(area_light=(n, n, jittered)), c, SHADOWS
