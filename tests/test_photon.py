@@ -176,27 +176,43 @@ def test_one_and_two_devices_give_the_same_image(small_radius):
 # The integrating sphere: indirect light carried by photons
 # --------------------------------------------------------------------------
 
-F_RHO, F_POWER = 0.5, 10.0
-F_DIRECT = F_RHO * F_POWER / (4 * np.pi**2)
-#: max_depth=4: photon paths light, 3 bounces: the photon term is DIRECT (rho + rho^2 + rho^3).
-FURNACE = Settings(integrator="photon", model="physical", photons=1 << 13, photon_passes=8,
-                   photon_radius=0.1, max_depth=4)
+F_RHO, F_POWER, F_R = 0.5, 10.0, 0.5
+F_DIRECT = F_RHO * F_POWER / (4 * np.pi**2)  # rho / pi E of a Lambertian sphere around the light
+#: max_depth=4: photon paths light, 3 bounces; camera chains of at most 4 vertices.
+FURNACE = Settings(integrator="photon", model="physical", photons=1 << 14, photon_passes=8,
+                   photon_radius=0.3, max_depth=4)
 
 
 def test_integrating_sphere_photon_term_is_the_truncated_series():
+    # A semi-specular sphere (report eq. 13: r of Lambert's rho / pi plus 1 - r of a mirror)
+    # around a point light. Everything is symmetric about the centre, so each generation of
+    # photons lands uniformly, and a bounce keeps q = r rho + (1 - r) of the flux (the mirror
+    # keeps all of it): the photon irradiance is E (q + q^2 + q^3) with D = 4. A camera chain
+    # goes on through the mirror lobe with probability 1 - r and its visible point is made
+    # with probability r, where the photon term divided by that chance (Material.smooth_share)
+    # is rho / pi E_photons, the direct light r rho / pi E at each vertex: both in expectation
+    # rho / pi E (...) (1 - (1 - r)^D). Without the division the photon term falls to r of it.
     scene = make_scene(spheres_center=[[0.0, 0.0, 0.0]], spheres_radius=[1.0], spheres_material=[0],
-                       materials=[make_material("diffuse", (F_RHO,) * 3)], light_position=(0, 0, 0),
-                       light_power=(F_POWER,) * 3)
+                       materials=[make_material("semi_specular", (F_RHO,) * 3, reflectance=F_R)],
+                       light_position=(0, 0, 0), light_power=(F_POWER,) * 3)
     camera = jaxrt.make_camera(16, 16, position=(0.3, 0.1, -0.2))
     *_, (k, image, state) = photon.passes(scene, camera, FURNACE, seed=2)
-    indirect = F_DIRECT * (F_RHO + F_RHO**2 + F_RHO**3)
+    q, chain = F_R * F_RHO + 1 - F_R, 1 - (1 - F_R) ** 4
+    direct, indirect = F_DIRECT * chain, F_DIRECT * chain * (q + q**2 + q**3)
     # On a sphere the photons within chord distance r cover a cap of area exactly pi r^2 and the
-    # irradiance is uniform, so the estimate has no radius bias: Poisson noise alone. The disks
-    # overlap, so the mean is bounded by one pixel's 1 / sqrt(N): 4 of those on the photon term.
-    noise = 1 / np.sqrt(np.mean(state.count))
-    assert abs((image.mean() - F_DIRECT) / indirect - 1) < 4 * noise, (image.mean(), F_DIRECT + indirect, noise)
-    # and the direct part is exact: the first pass's direct sum is the same number at every pixel
-    np.testing.assert_allclose(np.asarray(state.direct.x) / k, F_DIRECT, rtol=1e-4)
+    # irradiance is uniform, so the estimate has no radius bias. Its noise: the photons found
+    # (Poisson, the disks overlap, so bounded by one pixel's 1 / sqrt(N)) and the visible points'
+    # lobe choices (the spread of the per-pixel photon terms over sqrt(256 pixels)); 4 of those.
+    per_pixel = image[..., 0].ravel() - np.asarray(state.direct.x) / k
+    noise = 1 / np.sqrt(np.mean(state.count)) + np.std(per_pixel) / np.sqrt(per_pixel.size) / indirect
+    assert abs(per_pixel.mean() / indirect - 1) < 4 * noise, (per_pixel.mean(), indirect, noise)
+    # the direct part: r rho / pi E at each vertex of the chain, whose length is random (a
+    # vertex continues with probability 1 - r): its mean over 256 pixels x 8 passes within 4
+    # standard errors of those 2048 chains
+    d = np.asarray(state.direct.x) / k
+    assert abs(d.mean() - direct) < 4 * np.std(d) / np.sqrt(d.size) + 1e-6, (d.mean(), direct)
+    vertices = np.asarray(state.direct.x) / (F_DIRECT * F_R)  # each vertex adds exactly r rho / pi E
+    np.testing.assert_allclose(vertices, np.round(vertices), atol=1e-3 * k)  # float32 sums of k passes
 
 
 def test_photon_settings_are_checked():

@@ -43,14 +43,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import emitters
+from .. import emitters, materials
 from .._types import Array
 from ..camera import camera_rays
 from ..sampling import hash_ints, orthonormal_basis, sample_2d, uniform_sphere
 from ..shading import hit_table, spawn, surface
 from ..vec import V3, dot
 from . import Context, Stats
-from .local import interaction
+from .local import interaction, kind_mask
 from .path import _kinds, _max3, bsdf_eval, bsdf_sample, dimension, next_event, physical_support
 
 #: Pixels whose camera pass and gather run together (a static batch, as ``path.TRACE_BATCH``).
@@ -330,6 +330,15 @@ def gather(scene, pm: PhotonMap, srf, it, radius) -> tuple[Array, V3]:
 # --------------------------------------------------------------------------
 
 
+def smooth_share(scene, it) -> Array:
+    """Every present kind's :meth:`Material.smooth_share`, merged by material row ``(B,)``."""
+    out = None
+    for kind in _kinds(scene):
+        p = materials.get(kind).smooth_share(it)
+        out = p if out is None else jnp.where(kind_mask(scene, it.srf, kind), p, out)
+    return out
+
+
 def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
     """Follow delta lobes from rays ``o + t d`` ``(B,)``: ``(srf, it, beta, direct V3, depth)``
     of the visible points (``srf.hit`` False where the chain ended without one)."""
@@ -353,12 +362,15 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
         v3 = sample_2d(settings.sampler, ctx.seed, pixel, sample, dimension(depth, 3))[0] if third else None
         bs = bsdf_sample(scene, it, v1, v2, v3)
         here = active & ~bs.delta  # the visible point
+        # made only when a non-delta lobe is drawn: its photon term is divided by that chance
+        share = smooth_share(scene, it)
+        vbeta = beta * (1.0 / jnp.where(here & (share > 0), share, 1.0))
         go = active & bs.delta & (depth + 1 < D)
         side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
         o2 = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
         beta2 = beta * bs.weight
         go = go & (_max3(beta2) > 0)
-        return srf, it, here, o2, bs.direction, beta2, direct, go
+        return srf, it, here, o2, bs.direction, beta2, direct, go, vbeta
 
     o = V3(*(jnp.broadcast_to(c, (B,)) for c in o))
     z3 = V3(zero, zero, zero)
@@ -375,11 +387,11 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
 
     def body(c):
         depth, o, d, beta, direct, active, vp = c
-        s, it_, here, o2, d2, beta2, direct, go = vertex(depth, o, d, beta, direct, active)
+        s, it_, here, o2, d2, beta2, direct, go, vbeta_here = vertex(depth, o, d, beta, direct, active)
         vsrf, vd, vbeta, found = vp
         pick = lambda new, old: jnp.where(jnp.reshape(here, here.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
         vp = (jax.tree.map(pick, strip(s), vsrf), V3(*(jnp.where(here, a, b) for a, b in zip(it_.d, vd))),
-              V3(*(jnp.where(here, a, b) for a, b in zip(beta, vbeta))), found | here)
+              V3(*(jnp.where(here, a, b) for a, b in zip(vbeta_here, vbeta))), found | here)
         return depth + 1, o2, d2, beta2, direct, go, vp
 
     carry = (jnp.int32(0), o, d, V3(one, one, one), z3, jnp.ones((B,), bool), vp)

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, NamedTuple
 
+import jax.numpy as jnp
+
 from .._types import Array
 from ..optics import Refraction
 from ..vec import V3
@@ -136,6 +138,17 @@ class Material:
     def pdf(self, it: Interaction, wi: V3) -> Array:
         """``(B,)`` the solid-angle pdf with which :meth:`sample` picks ``wi`` (0 for delta lobes)."""
         raise NotImplementedError
+
+    def smooth_share(self, it: Interaction) -> Array:
+        """``(B,)`` the probability that :meth:`sample` draws a non-delta lobe.
+
+        The photon mapper makes a pixel's visible point where it does, and divides by this
+        share so that a material with both kinds of lobe (``semi_specular``, ``plastic``) gets
+        its whole non-delta part. The default, 1, is right for kinds whose lobes are all
+        non-delta. Kinds whose lobes are all delta are never a visible point, so their value is
+        never read; a kind that mixes lobes overrides it (``Blend`` from its two kinds').
+        """
+        return jnp.ones_like(it.d.x)
 
 
 def third_uniform(u1: Array, u2: Array) -> Array:

@@ -67,6 +67,10 @@ class Blend(Material):
         r = it.param(self.weight.name)
         return r * self.first.pdf(it, wi) + (1.0 - r) * self.second.pdf(it, wi)
 
+    def smooth_share(self, it: Interaction):
+        r = it.param(self.weight.name)
+        return r * self.first.smooth_share(it) + (1.0 - r) * self.second.smooth_share(it)
+
     def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         r = it.param(self.weight.name)
         first = u1 < r

@@ -72,6 +72,9 @@ class Plastic(Material):
     def pdf(self, it: Interaction, wi: V3):
         return self._eval(it, wi, self._terms(it))[1]
 
+    def smooth_share(self, it: Interaction):
+        return 1.0 - self._terms(it)[5]  # the coat is chosen with probability P
+
     def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         terms = self._terms(it)
         _, _, F_o, _, _, P = terms

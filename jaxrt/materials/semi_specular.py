@@ -33,6 +33,9 @@ class SemiSpecular(Material):
     def pdf(self, it: Interaction, wi: V3):
         return Diffuse().pdf(it, wi) * it.param("reflectance")
 
+    def smooth_share(self, it: Interaction):
+        return jnp.broadcast_to(it.param("reflectance"), it.d.x.shape)
+
     def sample(self, it: Interaction, u1, u2, u3=None) -> BSDFSample:
         r = it.param("reflectance")
         diffuse = u1 < r
