@@ -24,8 +24,9 @@ very file jaxrt's scene came from. Two lights:
 Reference: Mitsuba ``ptracer`` at ``--reference-spp`` light paths per pixel
 (in runs of 64 with their own seeds), with each pixel's standard error from
 the spread of the runs. The caustic region: pixels where the reference
-exceeds Mitsuba ``path`` (which cannot see scene A's caustic; its own
-reference) by more than ``--mask-share`` of the largest such excess.
+exceeds Mitsuba ``path`` (which cannot see scene A's caustic; 256 samples
+per pixel) by more than ``--mask-share`` of the 99th percentile of that
+excess and by more than 4 of the reference's standard errors.
 
 Error: the RMSE over the region's pixels and channels against the
 reference, the reference's own noise taken out in quadrature
@@ -141,7 +142,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--reference-spp", type=int, default=2048, help="ptracer light paths per pixel of the reference")
     ap.add_argument("--light-side", type=float, default=0.1, help="scene B's square light, world units (box: 2)")
-    ap.add_argument("--mask-share", type=float, default=0.1)
+    ap.add_argument("--mask-share", type=float, default=0.25)
     ap.add_argument("--path-spp", type=int, default=4, help="jaxrt path: samples per progressive pass")
     ap.add_argument("--plot", default=None, help="write the time-against-error plot (PNG) here")
     ap.add_argument("--save", default=None, help="write the curves and references (.npz) here")
@@ -186,10 +187,15 @@ def main() -> None:
         refs[key] = (imgs.mean(0), imgs.var(0, ddof=1) / runs)
     path_ref = np.mean([m_render(scenes["A"][1], mpath, 64, 20_000 + k) for k in range(4)], 0)
     excess = (refs["A"][0] - path_ref).mean(-1)
-    mask = excess > args.mask_share * excess.max()
+    # a share of the 99th percentile, not of the peak: the focus of a caustic is a pixel or two
+    # far brighter than the rest of it; and well above the two references' noise
+    level = args.mask_share * np.quantile(excess, 0.99)
+    noise = np.sqrt(refs["A"][1].mean(-1))
+    mask = (excess > level) & (excess > 4 * noise)
     print(f"reference: Mitsuba ptracer, {runs} runs of {REFERENCE_RUN} light paths per pixel, {S}x{S}, "
           f"in {time.perf_counter() - t0:.0f} s; caustic region: {int(mask.sum())} pixels "
-          f"(scene A's ptracer - path > {args.mask_share:g} of its peak {excess.max():.3f})")
+          f"(scene A's ptracer - path > {args.mask_share:g} of its 99th percentile, {level:.4f}, and > 4 "
+          f"standard errors; peak {excess.max():.3f})")
     ref_var = {k: float(np.mean(v[1][mask])) for k, v in refs.items()}
     for k in refs:
         print(f"  scene {k}: the region's mean {refs[k][0][mask].mean():.4f}, the reference's own noise "
