@@ -43,14 +43,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import emitters
+from .. import emitters, materials
 from .._types import Array
 from ..camera import camera_rays
 from ..sampling import hash_ints, orthonormal_basis, sample_2d, uniform_sphere
 from ..shading import hit_table, spawn, surface
 from ..vec import V3, dot
 from . import Context, Stats
-from .local import interaction
+from .local import interaction, kind_mask
 from .path import _kinds, _max3, bsdf_eval, bsdf_sample, dimension, next_event, physical_support
 
 #: Pixels whose camera pass and gather run together (a static batch, as ``path.TRACE_BATCH``).
@@ -193,12 +193,16 @@ def _hash(cell: Array, table: int) -> Array:
     return (h & jnp.uint32(table - 1)).astype(jnp.int32)
 
 
-def trace_photons(scene, settings, intersector, table, lt, seed, index):
+def trace_photons(scene, settings, intersector, table, lt, seed, index, pid=None):
     """Trace pass ``index``'s photons: ``(position, direction, flux, stored)``, each ``(D - 1, P)``
     (``D`` = :func:`depth_bound`): photon ``p``'s hit after its ``j + 1``-th bounce (the last
-    segment's BSDF sample is drawn and unused: one loop body for every depth)."""
-    P, D = settings.photons, depth_bound(settings)
-    pid = jnp.arange(P, dtype=jnp.uint32)
+    segment's BSDF sample is drawn and unused: one loop body for every depth).
+
+    ``pid`` ``(P,)`` uint32: the photons to trace (default all ``settings.photons`` of them);
+    ids from ``settings.photons`` on are padding, traced but never stored."""
+    D = depth_bound(settings)
+    pid = jnp.arange(settings.photons, dtype=jnp.uint32) if pid is None else pid
+    P = pid.shape[0]
     key = jnp.asarray(seed, jnp.uint32) ^ jnp.uint32(PHOTON_SEED)
     sample = jnp.broadcast_to(jnp.asarray(index, jnp.uint32), (P,))
 
@@ -208,7 +212,7 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index):
     (u_pick, u_side), (u1, u2), (u3, u4) = u(0), u(1), u(2)
     o, d, beta, n = emit(scene, table, lt, u_pick, u_side, u1, u2, u3, u4)
     o = o + n * (1e-4 * (1.0 + jnp.maximum(jnp.maximum(jnp.abs(o.x), jnp.abs(o.y)), jnp.abs(o.z))))
-    alive = _max3(beta) > 0
+    alive = (_max3(beta) > 0) & (pid < settings.photons)
     third = "rough_dielectric" in _kinds(scene)
 
     def step(j, carry):
@@ -248,10 +252,25 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index):
     return pos, dirs, V3(*(jnp.where(stored, c, 0.0) for c in flux)), stored
 
 
-def photon_map(scene, settings, intersector, table, lt, seed, index, size=None) -> PhotonMap:
+def photon_map(scene, settings, intersector, table, lt, seed, index, size=None, axis: str | None = None
+               ) -> PhotonMap:
     """Pass ``index``'s photons in a hashed uniform grid of cells of side ``size`` (at least the
-    largest gather radius; default the initial radius)."""
-    pos, dirs, flux, stored = trace_photons(scene, settings, intersector, table, lt, seed, index)
+    largest gather radius; default the initial radius).
+
+    ``axis``: inside ``jax.shard_map`` over a mesh axis of that name, each device traces
+    its share of the photons (ids ``i * ceil(P / n) ..``) and all devices gather them all,
+    in photon order: the same map as one device builds."""
+    if axis is None:
+        traced = trace_photons(scene, settings, intersector, table, lt, seed, index)
+    else:
+        n_dev = jax.lax.axis_size(axis)
+        share = -(-settings.photons // n_dev)
+        first = jax.lax.axis_index(axis).astype(jnp.uint32) * jnp.uint32(share)
+        mine = trace_photons(scene, settings, intersector, table, lt, seed, index,
+                             first + jnp.arange(share, dtype=jnp.uint32))
+        every = jax.tree.map(lambda a: jax.lax.all_gather(a, axis, axis=1, tiled=True), mine)
+        traced = jax.tree.map(lambda a: a[:, :settings.photons], every)  # the last device's padding off
+    pos, dirs, flux, stored = traced
     flat = lambda v: V3(*(c.reshape(-1) for c in v))  # noqa: E731
     pos, dirs, flux, stored = flat(pos), flat(dirs), flat(flux), stored.reshape(-1)
     S = stored.shape[0]
@@ -311,6 +330,15 @@ def gather(scene, pm: PhotonMap, srf, it, radius) -> tuple[Array, V3]:
 # --------------------------------------------------------------------------
 
 
+def smooth_share(scene, it) -> Array:
+    """Every present kind's :meth:`Material.smooth_share`, merged by material row ``(B,)``."""
+    out = None
+    for kind in _kinds(scene):
+        p = materials.get(kind).smooth_share(it)
+        out = p if out is None else jnp.where(kind_mask(scene, it.srf, kind), p, out)
+    return out
+
+
 def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
     """Follow delta lobes from rays ``o + t d`` ``(B,)``: ``(srf, it, beta, direct V3, depth)``
     of the visible points (``srf.hit`` False where the chain ended without one)."""
@@ -334,35 +362,42 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
         v3 = sample_2d(settings.sampler, ctx.seed, pixel, sample, dimension(depth, 3))[0] if third else None
         bs = bsdf_sample(scene, it, v1, v2, v3)
         here = active & ~bs.delta  # the visible point
+        # made only when a non-delta lobe is drawn: its photon term is divided by that chance
+        share = smooth_share(scene, it)
+        vbeta = beta * (1.0 / jnp.where(here & (share > 0), share, 1.0))
         go = active & bs.delta & (depth + 1 < D)
         side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
         o2 = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
         beta2 = beta * bs.weight
         go = go & (_max3(beta2) > 0)
-        return srf, it, here, o2, bs.direction, beta2, direct, go
+        return srf, it, here, o2, bs.direction, beta2, direct, go, vbeta
 
     o = V3(*(jnp.broadcast_to(c, (B,)) for c in o))
     z3 = V3(zero, zero, zero)
-    srf, it, here, o2, d2, beta2, direct, go = vertex(0, o, d, V3(one, one, one), z3, jnp.ones((B,), bool))
     strip = lambda s: s._replace(table=None, textures=None)  # noqa: E731
-    vp = (strip(srf), it.d, V3(one, one, one), here)
+    # The visible point's record starts as zeros of the shapes one vertex gives (eval_shape adds
+    # nothing to the program): the camera ray's vertex runs inside the loop, one copy of the code.
+    shapes = jax.eval_shape(lambda: (lambda r: (strip(r[0]), r[1].d))(
+        vertex(0, o, d, V3(one, one, one), z3, jnp.ones((B,), bool))))
+    blank = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    vp = (blank[0], blank[1], V3(one, one, one), jnp.zeros((B,), bool))
 
     def cond(c):
         return (c[0] < D) & jnp.any(c[5])
 
     def body(c):
         depth, o, d, beta, direct, active, vp = c
-        s, it_, here, o2, d2, beta2, direct, go = vertex(depth, o, d, beta, direct, active)
+        s, it_, here, o2, d2, beta2, direct, go, vbeta_here = vertex(depth, o, d, beta, direct, active)
         vsrf, vd, vbeta, found = vp
         pick = lambda new, old: jnp.where(jnp.reshape(here, here.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
         vp = (jax.tree.map(pick, strip(s), vsrf), V3(*(jnp.where(here, a, b) for a, b in zip(it_.d, vd))),
-              V3(*(jnp.where(here, a, b) for a, b in zip(beta, vbeta))), found | here)
+              V3(*(jnp.where(here, a, b) for a, b in zip(vbeta_here, vbeta))), found | here)
         return depth + 1, o2, d2, beta2, direct, go, vp
 
-    carry = (jnp.int32(1), o2, d2, beta2, direct, go, vp)
+    carry = (jnp.int32(0), o, d, V3(one, one, one), z3, jnp.ones((B,), bool), vp)
     _, _, _, _, direct, _, vp = jax.lax.while_loop(cond, body, carry)
     vsrf, vd, vbeta, found = vp
-    vsrf = vsrf._replace(table=table, textures=srf.textures, hit=found)
+    vsrf = vsrf._replace(table=table, textures=scene.textures, hit=found)
     vit = interaction(scene, vsrf, vd, "physical")
     return vsrf, vit, vbeta, direct
 
@@ -450,53 +485,83 @@ def run(scene, o: V3, d: V3, ctx: Context, passes: int | None = None) -> tuple[V
     return estimate(state, passes, settings.photons), state
 
 
-def image_pass(scene, camera, settings, seed, state: PixelState, index) -> PixelState:
+def image_pass(scene, camera, settings, seed, state: PixelState, index, mesh=None) -> PixelState:
     """Pass ``index`` over the whole image (traced): the new per-pixel state ``(H * W,)``.
 
     The grid's cells are the largest radius of ``state`` (so a state that
     starts from any radii, e.g. :func:`init_state` with ``radius`` replaced,
     runs the same program). ``index`` ``0 .. P - 1`` are the passes that
     ``jaxrt.render`` runs with ``photon_passes = P``.
+
+    ``mesh``: a 1-D :class:`jax.sharding.Mesh` (:func:`jaxrt.parallel.make_mesh`):
+    its devices trace a share of the photons each, exchange them (every
+    device holds the whole photon map) and run a contiguous share of the
+    pixels; ``state`` then has ``H * W`` rounded up to a multiple of the
+    device count (:func:`padded_pixels`). The image is the same for any
+    device count.
     """
     from ..accel import make_intersector
     from ..sampling import seed_word
 
-    n = camera.width * camera.height
-    pixel = jnp.arange(n, dtype=jnp.int32)
-    intersector = make_intersector(settings.kernel, settings.method, scene)
-    ctx = Context(settings, intersector, seed_word(seed) if not hasattr(seed, "dtype") else seed, pixel, 0,
-                  (camera, jnp.float32(0), jnp.float32(camera.height)), camera.position)
-    table = hit_table(scene)
-    lt = emitters.light_table(scene, table)
+    seed = seed_word(seed) if not hasattr(seed, "dtype") else seed
     index = jnp.asarray(index, jnp.uint32)
-    pm = photon_map(scene, settings, intersector, table, lt, ctx.seed, index, jnp.max(state.radius))
-    return pixel_pass(scene, table, lt, pm, state, camera_sampler(ctx), pixel, index, ctx)
+    size = jnp.max(state.radius)
+    intersector = make_intersector(settings.kernel, settings.method, scene)
+    axis = None if mesh is None else mesh.axis_names[0]
+
+    def local(scene, state, pixel, seed, index, size):
+        ctx = Context(settings, intersector, seed, pixel, 0, (camera, jnp.float32(0), jnp.float32(camera.height)),
+                      camera.position)
+        table = hit_table(scene)
+        lt = emitters.light_table(scene, table)
+        pm = photon_map(scene, settings, intersector, table, lt, seed, index, size, axis)
+        return pixel_pass(scene, table, lt, pm, state, camera_sampler(ctx), pixel, index, ctx)
+
+    n = state.radius.shape[0]
+    pixel = jnp.minimum(jnp.arange(n, dtype=jnp.int32), camera.width * camera.height - 1)
+    if mesh is None:
+        return local(scene, state, pixel, seed, index, size)
+    from jax.sharding import PartitionSpec
+
+    one, split = PartitionSpec(), PartitionSpec(axis)
+    fn = jax.shard_map(local, mesh=mesh, in_specs=(one, split, split, one, one, one), out_specs=split,
+                       check_vma=False)  # the per-device loops start from zeros not marked as varying
+    return fn(scene, state, pixel, seed, index, size)
 
 
-_image_pass_jit = jax.jit(image_pass, static_argnames="settings")
+_image_pass_jit = jax.jit(image_pass, static_argnames=("settings", "mesh"))
 
 
-def passes(scene, camera, settings, seed=0, count: int | None = None, radius: float | None = None):
+def padded_pixels(camera, mesh=None) -> int:
+    """Pixel states :func:`image_pass` keeps for ``camera``: ``H * W``, rounded up to a multiple
+    of the mesh's device count (the padding repeats the last pixel)."""
+    n = camera.width * camera.height
+    d = 1 if mesh is None else mesh.devices.size
+    return -(-n // d) * d
+
+
+def passes(scene, camera, settings, seed=0, count: int | None = None, radius: float | None = None, mesh=None):
     """Yield ``(k, image (H, W, 3) NumPy, state)`` after each of ``count`` passes (default
     ``settings.photon_passes``; ``0``: until the caller stops), one compiled pass for any count;
-    ``radius`` (traced) replaces
-    the initial radius. The image after ``P`` passes is ``jaxrt.render``'s with
-    ``photon_passes = P`` (the same photons and camera samples, up to float32 rounding)."""
-    import numpy as np
-
+    ``radius`` (traced) replaces the initial radius; ``mesh`` splits each pass over devices
+    (:func:`image_pass`; the same image). The image after ``P`` passes is ``jaxrt.render``'s
+    with ``photon_passes = P`` (the same photons and camera samples, up to float32 rounding).
+    ``jaxrt.progressive`` runs these passes with a time budget."""
     from ..sampling import seed_word
 
     count = settings.photon_passes if count is None else (count or None)
-    state = init_state(scene, settings, camera.width * camera.height)
+    n = camera.width * camera.height
+    state = init_state(scene, settings, padded_pixels(camera, mesh))
     if radius is not None:
         state = state._replace(radius=jnp.full_like(state.radius, radius))
     seed = seed_word(seed)
     k = 0
     while count is None or k < count:
-        state = _image_pass_jit(scene, camera, settings, seed, state, np.uint32(k))
+        state = _image_pass_jit(scene, camera, settings, seed, state, np.uint32(k), mesh)
         k += 1
-        image = estimate(state, k, settings.photons).stack()
-        yield k, np.asarray(image).reshape(camera.height, camera.width, 3), state
+        mine = state if state.radius.shape[0] == n else jax.tree.map(lambda a: a[:n], state)
+        image = estimate(mine, k, settings.photons).stack()
+        yield k, np.asarray(image).reshape(camera.height, camera.width, 3), mine
 
 
 class Photon:
@@ -521,6 +586,5 @@ class Photon:
         return colour
 
 
-__all__ = ["Photon", "PhotonMap", "PixelState", "estimate", "gather", "image_pass", "passes", "photon_map", "run",
-           "update",
-           "visible_points"]
+__all__ = ["Photon", "PhotonMap", "PixelState", "estimate", "gather", "image_pass", "padded_pixels", "passes",
+           "photon_map", "run", "update", "visible_points"]

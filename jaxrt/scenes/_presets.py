@@ -384,6 +384,35 @@ def _fig29_caustics(c):
     return scene.replace(void=jnp.zeros(3, jnp.float32)), camera, PHOTONS
 
 
+@_figure("fig17_caustics", "fig17's glass block and mirrors under its point light, physical model: the glass "
+                           "block's caustic by stochastic progressive photon mapping, 16 passes of 65536 photons")
+def _fig17_caustics(c):
+    scene, camera, _ = _fig17(c)
+    return scene, camera, PHOTONS  # fig17's void is already black
+
+
+def small_area_light(scene: Scene, side: float = 0.1) -> Scene:
+    """``scene`` with its point light replaced by a small area light of the same power: a
+    one-sided Lambertian square of side ``side`` (world units; the box is 2 wide) centred on
+    the point light and facing down (``+y``), of radiance ``L = P / (pi side^2)``.
+
+    For comparisons a path tracer can take part in: a point light's caustic through glass is a
+    path it never finds, a small area light's it finds by BSDF samples that happen to hit the
+    square (docs/photon-mapping.md)."""
+    from ..meshes import Mesh
+    from ..scene import add_meshes
+
+    if not (np.isfinite(side) and side > 0):
+        raise SceneError(f"side: expected a length > 0 in world units, got {side}")
+    p = np.asarray(scene.light.position, np.float64)
+    power = np.asarray(scene.light.power, np.float64)
+    h = side / 2
+    v = p + np.array([[-h, 0.0, -h], [-h, 0.0, h], [h, 0.0, h], [h, 0.0, -h]])
+    mesh = Mesh(v, np.array([[0, 1, 2], [0, 2, 3]]), name="small light")  # (v1 - v0) x (v2 - v0) along +y
+    radiance = tuple(float(x) for x in power / (np.pi * side * side))
+    return add_meshes(scene, [(mesh, make_material("emitter", (1.0, 1.0, 1.0), radiance=radiance))])
+
+
 def _soft(jittered: bool, n: int):
     def build(c):
         return cornell_scene(area_light=(n, n, jittered)), c, SHADOWS
@@ -432,6 +461,16 @@ def _fig38(c):
          (2000, 2000))
 def _fig39(c):
     return final_scene(16, 16, True), c, FINAL.replace(aa="jittered:16")
+
+
+@_figure("final_caustics", "fig39's closed room lit by its ceiling opening as a Lambertian area light, physical "
+                           "model: the caustics under the glass sphere and block by photon mapping, "
+                           "16 passes of 65536 photons")
+def _final_caustics(c):
+    # The opening's emitter is the light (the report's grid of point lights is its model's
+    # stand-in for it); the room is closed, so a void sky would only spend photons outside it.
+    scene = final_scene(1, 1, False).replace(void=jnp.zeros(3, jnp.float32))
+    return scene, c, PHOTONS
 
 
 #: The pool's water level (``+y`` points down: the floor is at 1, the ceiling at -1).
