@@ -457,6 +457,31 @@ def traverse_batches(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, a
     return result + (tuple(jnp.sum(c) for c in out[2]),) if stats else result
 
 
+def _quantised(t):
+    """``t``'s bits with the low :data:`TIE_BITS` cleared: hits this close count as a tie."""
+    return jax.lax.bitcast_convert_type(t, jnp.int32) & ~TIE_BITS
+
+
+def _keep(ok, t, pid, best, prim, any_hit: bool):
+    """Fold one candidate hit into ``(best, prim)``: any hit before ``best`` for a shadow query;
+    else the nearest, a tie (within :data:`TIE_BITS`) going to the lower primitive id."""
+    if any_hit:
+        ok = ok & (t < best)
+    else:
+        q, qb = _quantised(t), _quantised(best)
+        ok = ok & ((q < qb) | ((q == qb) & (pid < prim)))
+        best = jnp.where(ok, t, best)
+    return best, jnp.where(ok, pid, prim)
+
+
+def _children(ch, ta, tb, hit_a, hit_b):
+    """``(near, far, both, descend)``: the nearer child hit goes next, the other is pushed when both are."""
+    a_first = ta <= tb
+    near = jnp.where(hit_a & (a_first | ~hit_b), ch[:, 0], ch[:, 1])
+    far = jnp.where(a_first, ch[:, 1], ch[:, 0])
+    return near, far, hit_a & hit_b, hit_a | hit_b
+
+
 def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool, stats: bool = False):
     """Walk the tree for rays ``o + t d`` (``(N,)`` components, origins may be scalars).
 
@@ -481,9 +506,6 @@ def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any
     n_tri = table.shape[0]
     no_hit = jnp.int32(-1 if any_hit else 2**31 - 1)  # the closest query's tie-break wants "above all ids"
 
-    def quantised(t):
-        return jax.lax.bitcast_convert_type(t, jnp.int32) & ~TIE_BITS
-
     def body(state):
         cur, sp, stack, best, prim = state[:5]
         leaf = cur < 0
@@ -504,20 +526,9 @@ def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any
             rows = table[idx]
             t, inside = test([rows[:, c] for c in range(table.shape[1])], r, False)
             pid = bvh.order[idx]
-            ok = inside & (t > 0) & (t < jnp.inf) & (k < count)
-            if any_hit:
-                ok = ok & (t < best)
-            else:
-                q, qb = quantised(t), quantised(best)
-                ok = ok & ((q < qb) | ((q == qb) & (pid < prim)))
-                best = jnp.where(ok, t, best)
-            prim = jnp.where(ok, pid, prim)
+            best, prim = _keep(inside & (t > 0) & (t < jnp.inf) & (k < count), t, pid, best, prim, any_hit)
         # Where next: the nearer child hit, the other pushed; else pop.
-        a_first = ta <= tb
-        near = jnp.where(hit_a & (a_first | ~hit_b), ch[:, 0], ch[:, 1])
-        far = jnp.where(a_first, ch[:, 1], ch[:, 0])
-        both = hit_a & hit_b
-        descend = hit_a | hit_b
+        near, far, both, descend = _children(ch, ta, tb, hit_a, hit_b)
         top = jnp.minimum(sp, depth - 1)
         stack = stack.at[lanes, top].set(jnp.where(both, far, stack[lanes, top]))
         sp = sp + both.astype(jnp.int32)
@@ -594,9 +605,6 @@ def traverse_pool(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_
     n_tri = table.shape[0]
     no_hit = jnp.int32(-1 if any_hit else 2**31 - 1)
 
-    def quantised(t):
-        return jax.lax.bitcast_convert_type(t, jnp.int32) & ~TIE_BITS
-
     def fresh(ray):
         rid = jnp.minimum(ray, n - 1)
         return (jnp.full((w,), bvh.root, jnp.int32), jnp.zeros((w,), jnp.int32),
@@ -628,20 +636,10 @@ def traverse_pool(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_
             t, inside = test([rows[:, c] for c in range(table.shape[1])], r, False)
             pid = bvh.order[idx]
             ok = leaf & inside & (t > 0) & (t < jnp.inf) & (slot + k < count)
-            if any_hit:
-                ok = ok & (t < best)
-            else:
-                q, qb = quantised(t), quantised(best)
-                ok = ok & ((q < qb) | ((q == qb) & (pid < prim)))
-                best = jnp.where(ok, t, best)
-            prim = jnp.where(ok, pid, prim)
+            best, prim = _keep(ok, t, pid, best, prim, any_hit)
         more = leaf & (slot + per_trip < count)  # the leaf has triangles left for the next trip
         slot = jnp.where(more, slot + per_trip, 0)
-        a_first = ta <= tb
-        near = jnp.where(hit_a & (a_first | ~hit_b), ch[:, 0], ch[:, 1])
-        far = jnp.where(a_first, ch[:, 1], ch[:, 0])
-        both = hit_a & hit_b
-        descend = hit_a | hit_b
+        near, far, both, descend = _children(ch, ta, tb, hit_a, hit_b)
         top = jnp.minimum(sp, depth - 1)
         stack = stack.at[lane, top].set(jnp.where(both, far, stack[lane, top]))
         sp = sp + both.astype(jnp.int32)
