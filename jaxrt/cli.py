@@ -59,16 +59,7 @@ def _nonnegative_int(name):
 
 
 def _fraction(name):
-    def parse(text):
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not 0.0 <= value <= 1.0:
-            raise argparse.ArgumentTypeError(f"{name} must be between 0 and 1, got {value}")
-        return value
-
-    return parse
+    return _number(name, 0.0, 1.0)
 
 
 def _seconds(name):
@@ -84,14 +75,17 @@ def _seconds(name):
     return parse
 
 
-def _number(name):
-    """An argparse type: a finite number (its range is the setting's, checked by ``Settings``)."""
+def _number(name, lo=None, hi=None):
+    """An argparse type: a finite number, in ``[lo, hi]`` if given (else the setting's range,
+    checked by ``Settings``)."""
 
     def parse(text):
         try:
             value = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if lo is not None and not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{name} must be between {lo:g} and {hi:g}, got {value}")
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"{name} must be a finite number, got {text}")
         return value
