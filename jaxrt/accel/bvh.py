@@ -474,12 +474,42 @@ def _keep(ok, t, pid, best, prim, any_hit: bool):
     return best, jnp.where(ok, pid, prim)
 
 
-def _children(ch, ta, tb, hit_a, hit_b):
-    """``(near, far, both, descend)``: the nearer child hit goes next, the other is pushed when both are."""
+def _visit(bvh: BVH, cur, o: V3, inv: V3, best, any_hit: bool):
+    """One step at node ``cur`` per lane: ``(leaf, children, t_a, t_b, hit_a, hit_b, first, count)``.
+
+    An inner node's two child boxes are slab-tested against the rays (boxes
+    beyond ``best`` are missed; a closest query keeps those that may hold a
+    tie); a leaf (``cur < 0``, ``~cur = first << 3 | count``) decodes its
+    triangle range instead.
+    """
+    leaf = cur < 0
+    node = jnp.where(leaf, 0, cur)
+    box = bvh.box[node]  # (n, 12)
+    ch = bvh.child[node]  # (n, 2)
+    reach = best if any_hit else best * (1 + 2**-18)  # keep boxes that may hold a tie
+    ta = _slab(box, 0, o, inv, reach)
+    tb = _slab(box, 1, o, inv, reach)
+    enc = ~cur
+    return (leaf, ch, ta, tb, ~leaf & (ta < jnp.inf), ~leaf & (tb < jnp.inf),
+            jnp.where(leaf, enc >> 3, 0), jnp.where(leaf, enc & 7, 0))
+
+
+def _children(ch, ta, tb, hit_a, hit_b, stack, sp, lanes, depth: int):
+    """Where each lane goes next: ``(near, descend, stack, sp, popped, empty)``.
+
+    The nearer child hit is next (``descend``: one was hit); when both are, the
+    farther is pushed onto the lane's stack. ``popped`` is the top of the stack
+    after that (``empty``: nothing on it), for lanes that pop.
+    """
     a_first = ta <= tb
     near = jnp.where(hit_a & (a_first | ~hit_b), ch[:, 0], ch[:, 1])
     far = jnp.where(a_first, ch[:, 1], ch[:, 0])
-    return near, far, hit_a & hit_b, hit_a | hit_b
+    both = hit_a & hit_b
+    top = jnp.minimum(sp, depth - 1)
+    stack = stack.at[lanes, top].set(jnp.where(both, far, stack[lanes, top]))
+    sp = sp + both.astype(jnp.int32)
+    popped = stack[lanes, jnp.maximum(sp - 1, 0)]
+    return near, hit_a | hit_b, stack, sp, popped, sp == 0
 
 
 def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_hit: bool, stats: bool = False):
@@ -508,19 +538,8 @@ def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any
 
     def body(state):
         cur, sp, stack, best, prim = state[:5]
-        leaf = cur < 0
-        node = jnp.where(leaf, 0, cur)
-        box = bvh.box[node]  # (n, 12)
-        ch = bvh.child[node]  # (n, 2)
-        reach = best if any_hit else best * (1 + 2**-18)  # keep boxes that may hold a tie
-        ta = _slab(box, 0, o, inv, reach)
-        tb = _slab(box, 1, o, inv, reach)
-        hit_a = ~leaf & (ta < jnp.inf)
-        hit_b = ~leaf & (tb < jnp.inf)
+        leaf, ch, ta, tb, hit_a, hit_b, first, count = _visit(bvh, cur, o, inv, best, any_hit)
         # The leaf's triangles (every lane runs this pass; inner lanes are masked).
-        enc = ~cur
-        first = jnp.where(leaf, enc >> 3, 0)
-        count = jnp.where(leaf, enc & 7, 0)
         for k in range(LEAF):
             idx = jnp.minimum(first + k, n_tri - 1)
             rows = table[idx]
@@ -528,12 +547,7 @@ def traverse_batch(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any
             pid = bvh.order[idx]
             best, prim = _keep(inside & (t > 0) & (t < jnp.inf) & (k < count), t, pid, best, prim, any_hit)
         # Where next: the nearer child hit, the other pushed; else pop.
-        near, far, both, descend = _children(ch, ta, tb, hit_a, hit_b)
-        top = jnp.minimum(sp, depth - 1)
-        stack = stack.at[lanes, top].set(jnp.where(both, far, stack[lanes, top]))
-        sp = sp + both.astype(jnp.int32)
-        popped = stack[lanes, jnp.maximum(sp - 1, 0)]
-        empty = sp == 0
+        near, descend, stack, sp, popped, empty = _children(ch, ta, tb, hit_a, hit_b, stack, sp, lanes, depth)
         done = ~descend & empty
         if any_hit:
             done = done | (prim >= 0)
@@ -618,18 +632,7 @@ def traverse_pool(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_
         oo = V3(*(jnp.broadcast_to(c, (w,)) for c in o)) if shared else V3(o.x[rid], o.y[rid], o.z[rid])
         inv = V3(inv_all.x[rid], inv_all.y[rid], inv_all.z[rid])
         r = Rays(oo.x, oo.y, oo.z, dd.x, dd.y, dd.z)
-        leaf = cur < 0
-        node = jnp.where(leaf, 0, cur)
-        box = bvh.box[node]
-        ch = bvh.child[node]
-        reach = best if any_hit else best * (1 + 2**-18)
-        ta = _slab(box, 0, oo, inv, reach)
-        tb = _slab(box, 1, oo, inv, reach)
-        hit_a = ~leaf & (ta < jnp.inf)
-        hit_b = ~leaf & (tb < jnp.inf)
-        enc = ~cur
-        first = jnp.where(leaf, enc >> 3, 0)
-        count = jnp.where(leaf, enc & 7, 0)
+        leaf, ch, ta, tb, hit_a, hit_b, first, count = _visit(bvh, cur, oo, inv, best, any_hit)
         for k in range(per_trip):
             idx = jnp.minimum(first + slot + k, n_tri - 1)
             rows = table[idx]
@@ -639,12 +642,7 @@ def traverse_pool(bvh: BVH, table: Array, test, o: V3, d: V3, t_max: Array, any_
             best, prim = _keep(ok, t, pid, best, prim, any_hit)
         more = leaf & (slot + per_trip < count)  # the leaf has triangles left for the next trip
         slot = jnp.where(more, slot + per_trip, 0)
-        near, far, both, descend = _children(ch, ta, tb, hit_a, hit_b)
-        top = jnp.minimum(sp, depth - 1)
-        stack = stack.at[lane, top].set(jnp.where(both, far, stack[lane, top]))
-        sp = sp + both.astype(jnp.int32)
-        popped = stack[lane, jnp.maximum(sp - 1, 0)]
-        empty = sp == 0
+        near, descend, stack, sp, popped, empty = _children(ch, ta, tb, hit_a, hit_b, stack, sp, lane, depth)
         pop = ~descend & ~more
         cur = jnp.where(descend, near, jnp.where(more, cur, popped))
         done = pop & empty
