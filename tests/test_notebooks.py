@@ -13,10 +13,12 @@ again, and ``tests/test_site.py`` runs after this file.
 
 import os
 import pathlib
+import warnings
 
 import nbformat
 import pytest
 from nbclient import NotebookClient
+from nbclient.exceptions import CellTimeoutError, DeadKernelError
 
 ROOT = pathlib.Path(__file__).parent.parent
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -50,11 +52,21 @@ def test_notebook_runs(path, monkeypatch):
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(NOTEBOOK_CACHE))
     monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    client = NotebookClient(
-        nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
-        resources={"metadata": {"path": str(path.parent)}},
-    )
-    client.execute()  # raises CellExecutionError naming the cell on the first error
+    for attempt in range(2):
+        client = NotebookClient(
+            nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
+            resources={"metadata": {"path": str(path.parent)}},
+        )
+        try:
+            client.execute()  # raises CellExecutionError naming the cell on the first error
+            break
+        except (CellTimeoutError, DeadKernelError) as e:
+            # A kernel that stopped answering (a lost message: kernel and client both idle,
+            # seen with ipykernel 7 under xdist), not a cell error: one fresh kernel more.
+            if attempt:
+                raise
+            warnings.warn(f"{path.name}: {type(e).__name__} ({e}); running the notebook again in a new kernel")
+            nb = nbformat.read(path, as_version=4)
     # interactive() prints a callback's traceback into its Output widget instead of raising.
     widgets = nb.metadata.get("widgets", {}).get("application/vnd.jupyter.widget-state+json", {})
     state = widgets.get("state", {})
