@@ -326,13 +326,18 @@ def _kernels(blades, rotation, airy_radius, halo_radius, halo_width, ghost_radiu
         grid[np.ix_(idx_y, idx_x)] = kernel
         return np.fft.rfft2(grid, axes=(0, 1)).astype(np.complex64)
 
-    # NumPy, not device arrays: this cache outlives any trace, and a jnp array made while the first
-    # caller was being traced under jit would be that trace's tracer (leaked into the next call).
-    f32 = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
+    # Device arrays made eagerly even when the first caller is being traced under jit: this cache
+    # outlives the trace, and arrays made inside it would be its tracers (leaked into the next call).
+    # Device-resident, they are not copied from the host on every frame.
+    with jax.ensure_compile_time_eval():
+        f32 = lambda a: jnp.asarray(np.ascontiguousarray(a, np.float32))  # noqa: E731
+        c64 = lambda k: jnp.asarray(spectrum(k))  # noqa: E731
+        spectra = dict(star=c64(star), halo=c64(halo), disk=c64(disk))
+        weights = dict(w_star=f32(_box_normaliser(star, height, width)), w_halo=f32(_box_normaliser(halo, height, width)),
+                       w_disk=f32(_box_normaliser(disk, height, width)))
     return Kernels(
-        star=spectrum(star), halo=spectrum(halo), disk=spectrum(disk),
-        w_star=f32(_box_normaliser(star, height, width)), w_halo=f32(_box_normaliser(halo, height, width)),
-        w_disk=f32(_box_normaliser(disk, height, width)), shape=shape, radius=radius,
+        **spectra, **weights,
+        shape=shape, radius=radius,
         star_kernel=star, halo_kernel=halo,
     )
 
