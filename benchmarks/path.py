@@ -206,18 +206,14 @@ def _lanes(p, settings, curve):
     Each segment is one closest-hit ray and (at a non-delta hit) one shadow
     ray, so rays/s counts segments twice, an upper bound.
     """
-    import math
-
     import jax
 
     from jaxrt.integrators.path import TRACE_BATCH
-    from jaxrt.render import CHUNK_ALIGN, render_pixels
+    from jaxrt.render import chunk_layout, render_pixels
 
     one = settings.replace(spp=1)
     n = p.camera.width * p.camera.height
-    step = max(CHUNK_ALIGN, one.chunk_size // CHUNK_ALIGN * CHUNK_ALIGN)
-    n_chunks = math.ceil(n / step)
-    chunk = -(-math.ceil(n / n_chunks) // CHUNK_ALIGN) * CHUNK_ALIGN
+    _, chunk = chunk_layout(n, one.chunk_size)  # the frame's own chunks
     fn = jax.jit(lambda ids: render_pixels(p.scene, p.camera, one, ids, 0, return_stats=True)[1])
     depth = np.concatenate([np.asarray(fn(np.arange(a, min(a + chunk, n), dtype=np.int32)).depth)
                             for a in range(0, n, chunk)])

@@ -80,6 +80,13 @@ def aligned(size: int) -> int:
     return math.ceil(size / CHUNK_ALIGN) * CHUNK_ALIGN
 
 
+def chunk_layout(n: int, chunk: int) -> tuple[int, int]:
+    """``(number of chunks, ids per chunk)`` that :func:`chunked` splits ``n`` ids into."""
+    step = max(CHUNK_ALIGN, chunk // CHUNK_ALIGN * CHUNK_ALIGN)
+    n_chunks = math.ceil(n / step)
+    return n_chunks, aligned(math.ceil(n / n_chunks))
+
+
 def chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:
     """``fn`` over ``arange(n)`` in chunks of at most ``chunk``, padded, via ``lax.map``.
 
@@ -90,9 +97,7 @@ def chunked(fn: Callable[[Array], Array], n: int, chunk: int) -> Array:
     in its chunk it falls. Within that, the chunks are as equal as possible,
     so the padding is a few ids per chunk, not up to a whole chunk's worth.
     """
-    step = max(CHUNK_ALIGN, chunk // CHUNK_ALIGN * CHUNK_ALIGN)
-    n_chunks = math.ceil(n / step)
-    chunk = aligned(math.ceil(n / n_chunks))
+    n_chunks, chunk = chunk_layout(n, chunk)
     ids = jnp.arange(n_chunks * chunk, dtype=jnp.int32)
     ids = jnp.minimum(ids, n - 1)  # padding repeats the last pixel, then is cut off
     # One chunk goes through lax.map too: a loop body is compiled (fused, and so
