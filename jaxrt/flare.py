@@ -36,8 +36,9 @@ The kernels depend only on the static fields of :class:`Flare` and the frame
 size; they are built once in float64 NumPy and cached. The pass itself
 (:func:`lens_flare`) is a jit-compiled, differentiable function of the image
 and of the traced fields (``threshold``, ``strength``, the shares and the
-ghost tints): two real FFTs forward, one back, and the ghost maps
-(cumulative sums and gathers).
+ghost tints): a real FFT forward and back for the starburst and halo, the
+ghost maps (gathers of whole rows) and a small FFT pair for the ghosts' discs
+on a grid where a disc is 6-12 pixels across (:func:`_ghost_grid`).
 """
 
 from __future__ import annotations
@@ -108,8 +109,9 @@ class Flare:
     * ``downsample``: the flare is computed on a frame ``downsample`` times
       smaller per side (the bright light box-filtered down, the flare spread
       back up by a tent, both conserving light); 1 for full resolution. The
-      flare is smooth but for the starburst's core, and at 2 the pass costs
-      about a quarter.
+      flare is smooth but for the starburst's core; at 2 the pass costs about
+      half of what it does at 1, for 0.5 % of the flare moved elsewhere
+      (``benchmarks/flare.py``).
     """
 
     threshold: float = 1.0
@@ -313,33 +315,51 @@ def _kernels(blades, rotation, airy_radius, halo_radius, halo_width, ghost_radiu
     star, halo = (np.maximum(k, 0.0) for k in (star, halo))  # out-of-gamut band sums
     star /= star.sum((0, 1))
     halo /= halo.sum((0, 1))
-    disk = _disk(ghost_radius * side)
+    spectrum_shape = (next_fast_len(height + radius, real=True), next_fast_len(width + radius, real=True))
+    ghost_grid = _ghost_grid(ghost_radius, height, width)
+    disk = _disk(ghost_radius * max(ghost_grid))
     disk = np.broadcast_to(disk[..., None], disk.shape + (3,))
+    r_disk = disk.shape[0] // 2
+    ghost_shape = (next_fast_len(ghost_grid[0] + r_disk, real=True), next_fast_len(ghost_grid[1] + r_disk, real=True))
 
-    shape = (next_fast_len(height + radius, real=True), next_fast_len(width + radius, real=True))
-
-    def spectrum(kernel):  # offsets -R..R placed at d mod N: the wrap-free linear convolution of the crop
+    def spectrum(kernel, shape):  # offsets -R..R placed at d mod N: the wrap-free linear convolution of the crop
         r = kernel.shape[0] // 2
-        grid = np.zeros(shape + (3,))
+        grid = np.zeros((3,) + shape)
         idx_y = np.arange(-r, r + 1) % shape[0]
         idx_x = np.arange(-r, r + 1) % shape[1]
-        grid[np.ix_(idx_y, idx_x)] = kernel
-        return np.fft.rfft2(grid, axes=(0, 1)).astype(np.complex64)
+        grid[np.ix_(range(3), idx_y, idx_x)] = np.moveaxis(kernel, -1, 0)
+        return np.fft.rfft2(grid, axes=(1, 2)).astype(np.complex64)  # channel first: XLA:CPU's FFT layout
 
     # Device arrays made eagerly even when the first caller is being traced under jit: this cache
     # outlives the trace, and arrays made inside it would be its tracers (leaked into the next call).
     # Device-resident, they are not copied from the host on every frame.
     with jax.ensure_compile_time_eval():
-        f32 = lambda a: jnp.asarray(np.ascontiguousarray(a, np.float32))  # noqa: E731
-        c64 = lambda k: jnp.asarray(spectrum(k))  # noqa: E731
-        spectra = dict(star=c64(star), halo=c64(halo), disk=c64(disk))
+        f32 = lambda a: jnp.asarray(np.ascontiguousarray(np.moveaxis(a, -1, 0), np.float32))  # noqa: E731
+        spectra = dict(star=jnp.asarray(spectrum(star, spectrum_shape)), halo=jnp.asarray(spectrum(halo, spectrum_shape)),
+                       disk=jnp.asarray(spectrum(disk, ghost_shape)))
         weights = dict(w_star=f32(_box_normaliser(star, height, width)), w_halo=f32(_box_normaliser(halo, height, width)),
-                       w_disk=f32(_box_normaliser(disk, height, width)))
+                       w_disk=f32(_box_normaliser(disk, *ghost_grid)))
     return Kernels(
         **spectra, **weights,
-        shape=shape, radius=radius,
+        shape=spectrum_shape, radius=radius, ghost_grid=ghost_grid, ghost_shape=ghost_shape,
         star_kernel=star, halo_kernel=halo,
     )
+
+
+#: The ghost discs are blurred on a grid where their radius is at least this many pixels (and at most
+#: twice it): coarser than the flare's own where they are large, so their pass costs little at any size.
+GHOST_DISC_PX = 6.0
+
+
+def _ghost_grid(ghost_radius: float, height: int, width: int) -> tuple[int, int]:
+    """The grid the ghosts are mapped and blurred on: the flare's, ``step`` times coarser per side.
+
+    ``step = max(1, floor(r / GHOST_DISC_PX))`` for a disc of ``r`` pixels on the
+    flare's grid, so the disc keeps a radius of 6 to 12 pixels there (a soft
+    edge after the light-keeping tent spreads it back; ghosts are soft discs).
+    """
+    step = max(1, int(ghost_radius * max(height, width) // GHOST_DISC_PX))
+    return -(-int(height) // step), -(-int(width) // step)
 
 
 def coarse_size(flare: Flare, height: int, width: int) -> tuple[int, int]:
@@ -352,9 +372,11 @@ def flare_kernels(flare: Flare, height: int, width: int) -> Kernels:
     """The kernels of ``flare`` for an ``height x width`` frame at the flare's resolution (:func:`coarse_size`) (cached; float64 NumPy, stored as float32).
 
     Entries: ``star_kernel``, ``halo_kernel`` ``(2R + 1, 2R + 1, 3)`` (each
-    channel sums to 1; offset 0 at the centre), their FFTs on the padded
-    grid (``star``, ``halo``, ``disk``: ``shape``), and the normalisers
-    ``w_*`` ``(H, W, 3)`` (the share of a source's kernel inside the frame).
+    channel sums to 1; offset 0 at the centre), their channel-first FFTs on
+    the padded grid (``star``, ``halo``: ``(3,) + shape``), the ghosts' disc
+    FFT (``disk``, on ``ghost_shape``, for the ``ghost_grid`` the ghosts are
+    blurred on), and the normalisers ``w_*`` ``(3, H, W)`` (the share of a
+    source's kernel inside the frame; ``w_disk`` on the ghost grid).
     """
     check_flare(flare)
     return _kernels(int(flare.blades), float(flare.rotation), float(flare.airy_radius) / int(flare.downsample),
@@ -443,16 +465,24 @@ def _map_axis(values, scale: float, axis: int):
     return _apply_rows(values, _axis_map(values.shape[axis], float(scale)), axis)
 
 
-def _resize(values, height: int, width: int):
-    """``values`` ``(h, w, C)`` resampled to ``(height, width, C)`` by :func:`_axis_resize`, light kept."""
-    out = _apply_rows(values, _axis_resize(values.shape[0], height), 0)
-    return _apply_rows(out, _axis_resize(values.shape[1], width), 1)
+def _resize(values, height: int, width: int, axes: tuple[int, int] = (0, 1)):
+    """``values`` resampled along ``axes`` to ``height x width`` by :func:`_axis_resize`, light kept."""
+    out = _apply_rows(values, _axis_resize(values.shape[axes[0]], height), axes[0])
+    return _apply_rows(out, _axis_resize(values.shape[axes[1]], width), axes[1])
 
 
-@functools.partial(jax.jit, static_argnames=("scales", "shape", "coarse"))
-def _flare_pass(image, threshold, strength, shares, tints, k, *, scales, shape, coarse):
+def _convolve(values, spectrum, shape: tuple[int, int]):
+    """``(C, h, w)`` ``values`` linearly convolved by the kernel whose (channel-first) rFFT on ``shape`` is ``spectrum``."""
+    h, w = values.shape[1:]
+    f = jnp.fft.rfft2(values, s=shape, axes=(1, 2)) * spectrum
+    return jnp.fft.irfft2(f, s=shape, axes=(1, 2))[:, :h, :w]
+
+
+@functools.partial(jax.jit, static_argnames=("scales", "coarse", "shape", "ghost_grid", "ghost_shape"))
+def _flare_pass(image, threshold, strength, shares, tints, k, *, scales, coarse, shape, ghost_grid, ghost_shape):
     full = bright_light(image, threshold)
     bright = _resize(full, *coarse) if coarse != full.shape[:2] else full
+    bright = jnp.moveaxis(bright, -1, 0)  # (3, h, w) from here: XLA:CPU transforms the last axes
     shares = shares / jnp.sum(shares)
     s_star, s_halo, s_ghost = shares[0], shares[1], shares[2]
 
@@ -460,18 +490,20 @@ def _flare_pass(image, threshold, strength, shares, tints, k, *, scales, shape, 
     # (the normaliser of a sum of kernels is the sum of theirs; the pair carries s_star + s_halo of the light)
     norm = s_star * k["w_star"] + s_halo * k["w_halo"]
     source = bright * (s_star + s_halo) / jnp.where(norm > 0, norm, 1.0)
-    f = jnp.fft.rfft2(source, s=shape, axes=(0, 1)) * (s_star * k["star"] + s_halo * k["halo"])
+    flare = _convolve(source, s_star * k["star"] + s_halo * k["halo"], shape)
 
-    if scales:  # ghosts: the bright light mapped through the centre per ghost, then blurred by a disc
-        weights = tints / jnp.sum(tints, axis=0)  # (G, 3): every channel's ghosts share s_ghost
-        ghosts = sum(_map_axis(_map_axis(bright, s, 0), s, 1) * weights[g] for g, s in enumerate(scales))
-        f = f + jnp.fft.rfft2(s_ghost * ghosts / k["w_disk"], s=shape, axes=(0, 1)) * k["disk"]
-    flare = jnp.fft.irfft2(f, s=shape, axes=(0, 1))[: coarse[0], : coarse[1]]
+    if scales:  # ghosts: the bright light mapped through the centre per ghost, then blurred by a disc, on their grid
+        small = _resize(bright, *ghost_grid, axes=(1, 2)) if ghost_grid != coarse else bright
+        weights = (tints / jnp.sum(tints, axis=0))[..., None, None]  # (G, 3, 1, 1): every channel's ghosts share s_ghost
+        ghosts = sum(_map_axis(_map_axis(small, s, 1), s, 2) * weights[g] for g, s in enumerate(scales))
+        ghosts = _convolve(s_ghost * ghosts / k["w_disk"], k["disk"], ghost_shape)
+        flare = flare + (_resize(ghosts, *coarse, axes=(1, 2)) if ghost_grid != coarse else ghosts)
 
     # float32 FFT noise (~1e-7 of the brightest source) clipped, the flux it carried restored
-    total = jnp.sum(flare, axis=(0, 1))
+    total = jnp.sum(flare, axis=(1, 2), keepdims=True)
     kept = jnp.maximum(flare, 0.0)
-    flare = kept * (total / jnp.where(jnp.sum(kept, axis=(0, 1)) > 0, jnp.sum(kept, axis=(0, 1)), 1.0))
+    kept_sum = jnp.sum(kept, axis=(1, 2), keepdims=True)
+    flare = jnp.moveaxis(kept * (total / jnp.where(kept_sum > 0, kept_sum, 1.0)), 0, -1)
     if coarse != full.shape[:2]:
         flare = _resize(flare, *full.shape[:2])
     return image + strength * (flare - full)
@@ -496,7 +528,8 @@ def lens_flare(image: Image, flare: Flare = Flare()) -> Image:
     tints = jnp.asarray(flare.ghost_tints, jnp.float32).reshape(len(flare.ghost_scales), 3)
     return _flare_pass(image, jnp.float32(flare.threshold) if not isinstance(flare.threshold, jax.Array)
                        else flare.threshold, jnp.asarray(flare.strength, jnp.float32), shares, tints, arrays,
-                       scales=tuple(float(s) for s in flare.ghost_scales), shape=k["shape"], coarse=coarse)
+                       scales=tuple(float(s) for s in flare.ghost_scales), coarse=coarse, shape=k["shape"],
+                       ghost_grid=k["ghost_grid"], ghost_shape=k["ghost_shape"])
 
 
 def parse_flare(spec: str) -> Flare:

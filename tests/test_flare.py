@@ -59,16 +59,38 @@ def hdr_frame(h=40, w=48, seed=0):
     return img
 
 
-@pytest.mark.parametrize("downsample", [1, 2])
-def test_flare_conserves_every_channels_flux(downsample):
+@pytest.mark.parametrize("downsample, ghost_radius", [(1, 0.06), (2, 0.06), (1, 0.3)])
+def test_flare_conserves_every_channels_flux(downsample, ghost_radius):
     img = hdr_frame()
-    out = np.asarray(lens_flare(img, Flare(strength=0.8, downsample=downsample, **SMALL)), np.float64)
+    flare = Flare(strength=0.8, downsample=downsample, ghost_radius=ghost_radius, **SMALL)
+    if ghost_radius == 0.3:  # a 14-pixel disc: the ghosts are blurred on a grid twice coarser, and resized back
+        assert F.flare_kernels(flare, *img.shape[:2])["ghost_grid"] == (20, 24)
+    out = np.asarray(lens_flare(img, flare), np.float64)
     before, after = img.astype(np.float64).sum((0, 1)), out.sum((0, 1))
     # float32 FFTs and sums over ~2000 pixels of values up to 500: ~1e-7 relative each; 2e-6 leaves a margin
     np.testing.assert_allclose(after, before, rtol=2e-6)
     assert np.all(np.isfinite(out)) and out.min() >= 0.0
     moved = np.abs(out - img).sum()
     assert moved > 0.1 * 0.8 * F.bright_light(jnp.asarray(img), 1.0).sum()  # it did move light, far from nothing
+
+
+def test_starburst_and_halo_are_the_normalised_convolution_computed_directly():
+    # the FFT pass against the sum written out in float64: out(q) = sum_p B(p) K(q - p) / W(p), W(p) the
+    # kernel's share inside the frame (threshold 0: all light is bright; strength 1: all of it moves)
+    img = hdr_frame(h=20, w=24)
+    flare = Flare(threshold=0.0, strength=1.0, starburst=0.7, halo=0.3, ghosts=0.0, downsample=1, **SMALL)
+    k = F.flare_kernels(flare, 20, 24)
+    kernel = 0.7 * k["star_kernel"] + 0.3 * k["halo_kernel"]
+    r = kernel.shape[0] // 2
+    assert r >= 23  # the kernels reach across the whole 20 x 24 frame, so every window below is in range
+    b = img.astype(np.float64)
+    expected = np.zeros_like(b)
+    for y, x in np.ndindex(20, 24):
+        window = kernel[r - y : r - y + 20, r - x : r - x + 24]  # K(q - p) for q in the frame
+        expected += b[y, x] * window / window.sum((0, 1))
+    out = np.asarray(lens_flare(img, flare), np.float64)
+    # float32 FFTs of values up to 500 leave ~1e-7 of the brightest source; 1e-5 of it is a wide margin
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-5 * b.max())
 
 
 def test_flare_below_threshold_leaves_the_frame_unchanged():
