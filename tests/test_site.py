@@ -150,6 +150,24 @@ def test_the_gallery_shows_every_preset_with_its_command():
         assert f"jaxrt render --scene {name} " in page, name
 
 
+def test_the_gallery_sets_each_report_figure_beside_its_render():
+    """The page is the script's output (not hand-edited), and every figNN row names report fig. NN."""
+    import gallery  # docs/gallery.py (docs/ is on sys.path for _hooks)
+
+    page = (ROOT / "docs" / "gallery.md").read_text()
+    size = int(re.search(r"rendered at (\d+) ×", page).group(1))
+    assert page == gallery.page(list(jaxrt.PRESETS), size), "docs/gallery.md differs: run python docs/gallery.py --page-only"
+    rows = {m.group(1): m.group(0) for m in re.finditer(r"^\| \*\*([\w-]+)\*\*.*$", page, re.M)}
+    assert set(rows) == set(jaxrt.PRESETS)
+    for name in jaxrt.PRESETS:
+        m = re.fullmatch(r"fig(\d+)(_\w+)?", name)
+        if m and not m.group(2):
+            assert gallery.REPORT_FIGURES[name][0] == int(m.group(1)), name
+            assert f"**fig. {int(m.group(1))}** (§" in rows[name], name
+        elif name not in gallery.REPORT_FIGURES:
+            assert "beyond the report" in rows[name], name
+
+
 def test_outputs_are_reused_while_the_code_cells_are_unchanged(tmp_path, monkeypatch):
     import nbformat
     from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook, new_output
