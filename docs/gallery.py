@@ -94,6 +94,11 @@ def command(name: str, size: int) -> list[str]:
 def page(names: list[str], size: int) -> str:
     """The Markdown of ``docs/gallery.md``: one table row per preset, report beside jaxrt."""
     lines = [
+        "---",
+        "hide:",
+        "  - toc",  # the table needs the width
+        "---",
+        "",
         "# Gallery",
         "",
         "Every preset of `jaxrt scenes`, rendered at "
@@ -113,15 +118,16 @@ def page(names: list[str], size: int) -> str:
         "(`--page-only` rewrites this page from the committed images); rerun it",
         "after a change that alters the images or the presets.",
         "",
-        "| preset | report | jaxrt | command |",
-        "|---|---|---|---|",
+        "| the report | jaxrt | the preset and its command |",
+        "|---|---|---|",
     ]
     for name in names:
         cmd = " ".join(["jaxrt"] + command(name, size)[:-1])
         desc = jaxrt.PRESETS[name].replace("|", "\\|")
         lines.append(
-            f"| **{name}**<br>{desc} | {report_cell(name)} "
-            f'| ![{name}](gallery/{name}.png){{ width="{int(1.5 * size)}" }} | `{cmd}` |'
+            f"| {report_cell(name)} "
+            f'| ![{name}](gallery/{name}.png){{ width="{int(1.5 * size)}" }} '
+            f"| **{name}**: {desc}<br>`{cmd}` |"
         )
     lines.append("")
     return "\n".join(lines)

@@ -157,7 +157,7 @@ def test_the_gallery_sets_each_report_figure_beside_its_render():
     page = (ROOT / "docs" / "gallery.md").read_text()
     size = int(re.search(r"rendered at (\d+) ×", page).group(1))
     assert page == gallery.page(list(jaxrt.PRESETS), size), "docs/gallery.md differs: run python docs/gallery.py --page-only"
-    rows = {m.group(1): m.group(0) for m in re.finditer(r"^\| \*\*([\w-]+)\*\*.*$", page, re.M)}
+    rows = {m.group(1): m.group(0) for m in re.finditer(r"^\|.*\]\(gallery/([\w-]+)\.png\).*$", page, re.M)}
     assert set(rows) == set(jaxrt.PRESETS)
     for name in jaxrt.PRESETS:
         m = re.fullmatch(r"fig(\d+)(_\w+)?", name)
