@@ -3,11 +3,11 @@
 The file is read in three steps, each with its own errors that name the file
 and line (or the dict key) and the fix:
 
-1. **Parse** (:func:`_parse_file`): XML through expat, which gives every
+1. **Parse** (:func:`parse_file`): XML through expat, which gives every
    element its line; ``<include>`` is expanded relative to the including
    file (a cycle is refused); ``<default>`` and the caller's parameters fill
    ``$name`` in attributes. A dict is turned into the same :class:`Plugin`
-   tree (:func:`_from_dict`).
+   tree (:func:`from_dict`).
 2. **Interpret** (:class:`_Builder`): every plugin of the subset listed in
    ``docs/scene-files.md`` is mapped onto jaxrt's tables: shapes onto
    :class:`jaxrt.meshes.Mesh` triangles and spheres, BSDFs onto registered
@@ -28,11 +28,12 @@ import math
 import os
 import re
 import warnings
-import xml.parsers.expat
-from dataclasses import dataclass, field
+
 import numpy as np
 
 from ..scene import SceneError
+from ._plugins import IGNORED, SUPPORTED, Plugin, Props, SceneFileError, from_dict, numbers, parse_file
+from ._plugins import look_at_matrix  # noqa: F401  (public here: a sensor's to_world, for scripts and tests)
 
 #: Prefix of the ``<default>`` parameters that carry what Mitsuba has no word
 #: for (the report's ambient term, shading model, settings, exact material rows).
@@ -41,6 +42,8 @@ EXTRA = "jaxrt_"
 DEFAULT_GRID = (4, 4, True)
 #: Mitsuba's ``hdrfilm`` default size.
 FILM_DEFAULT = (768, 576)
+#: Triangles of a ``disk`` (jaxrt has no disk primitive: it is tessellated).
+DISK_SEGMENTS = 64
 #: Named indices of refraction Mitsuba knows (its ``ior.h``), for ``int_ior``/``ext_ior``.
 NAMED_IOR = {
     "vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
@@ -50,421 +53,7 @@ NAMED_IOR = {
     "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
 }
 
-#: The plugins jaxrt reads, by category (the XML tag), and what each becomes.
-SUPPORTED = {
-    "shape": ("obj", "ply", "rectangle", "cube", "sphere", "disk"),
-    "bsdf": ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "twosided",
-             "blendbsdf"),
-    "emitter": ("point", "area", "constant"),
-    "sensor": ("perspective",),
-    "film": ("hdrfilm",),
-    "sampler": ("independent", "stratified", "multijitter", "ldsampler", "orthogonal"),
-    "rfilter": ("box", "tent", "gaussian"),
-    "integrator": ("direct", "path"),
-}
-PROPERTY_TAGS = ("float", "integer", "boolean", "string", "rgb", "spectrum", "point", "vector", "transform")
-#: Triangles of a ``disk`` (jaxrt has no disk primitive: it is tessellated).
-DISK_SEGMENTS = 64
-
-
-class SceneFileError(SceneError):
-    """A scene file jaxrt cannot read; the message names the file and line (or dict key) and the fix."""
-
-
-@dataclass
-class Node:
-    """One XML element: ``tag``, ``attrs``, ``children`` and where it is (``file:line``)."""
-
-    tag: str
-    attrs: dict
-    children: list
-    where: str
-
-
-@dataclass
-class Plugin:
-    """One Mitsuba object: category (tag), type, id, its properties ``name -> (value, where)``
-    and nested objects (``name`` set when given), with where it was declared."""
-
-    category: str
-    type: str
-    id: str | None
-    name: str | None
-    props: dict = field(default_factory=dict)
-    objects: list = field(default_factory=list)
-    where: str = ""
-    used: set = field(default_factory=set)
-
-    def label(self) -> str:
-        """``<shape type="ply">`` at file:line, for messages."""
-        return f'{self.where}: <{self.category} type="{self.type}">'
-
-
-# --------------------------------------------------------------------------
-# 1. Parsing
-# --------------------------------------------------------------------------
-
-
-def _read_xml(path: str) -> Node:
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except FileNotFoundError:
-        raise SceneFileError(f"{path}: no such scene file; check the path") from None
-    except OSError as e:
-        raise SceneFileError(f"{path}: cannot read the scene file ({e.strerror}); check its permissions") from None
-    parser = xml.parsers.expat.ParserCreate()
-    root = Node("#document", {}, [], f"{path}:1")
-    stack = [root]
-
-    def start(tag, attrs):
-        node = Node(tag, dict(attrs), [], f"{path}:{parser.CurrentLineNumber}")
-        stack[-1].children.append(node)
-        stack.append(node)
-
-    parser.StartElementHandler = start
-    parser.EndElementHandler = lambda tag: stack.pop()
-    try:
-        parser.Parse(data, True)
-    except xml.parsers.expat.ExpatError as e:
-        raise SceneFileError(f"{path}:{e.lineno}: not well-formed XML ({xml.parsers.expat.ErrorString(e.code)}); "
-                             "fix the markup") from None
-    if len(root.children) != 1 or root.children[0].tag != "scene":
-        raise SceneFileError(f"{path}:1: the root element must be <scene version=\"3.0.0\">; "
-                             "wrap the file in <scene>...</scene>")
-    return root.children[0]
-
-
-def _expand_includes(node: Node, path: str, chain: tuple) -> Node:
-    out = []
-    for child in node.children:
-        if child.tag == "include":
-            name = child.attrs.get("filename")
-            if not name:
-                raise SceneFileError(f"{child.where}: <include> needs filename=\"...\"; name the file to include")
-            target = os.path.normpath(os.path.join(os.path.dirname(path), name))
-            real = os.path.realpath(target)
-            if real in chain:
-                raise SceneFileError(f"{child.where}: <include filename=\"{name}\"> includes itself "
-                                     f"(through {' -> '.join(os.path.basename(c) for c in chain)}); remove the cycle")
-            included = _expand_includes(_read_xml(target), target, chain + (real,))
-            out.extend(included.children)
-        else:
-            out.append(_expand_includes(child, path, chain))
-    return Node(node.tag, node.attrs, out, node.where)
-
-
-_PARAM = re.compile(r"\$(\w+)")
-
-
-def _substitute(node: Node, params: dict) -> Node:
-    def sub(text, where):
-        def one(m):
-            if m.group(1) not in params:
-                raise SceneFileError(f"{where}: ${m.group(1)} is not defined; add <default name=\"{m.group(1)}\" "
-                                     f"value=\"...\"/> or pass {m.group(1)}=... to load_scene")
-            return str(params[m.group(1)])
-
-        return _PARAM.sub(one, text)
-
-    attrs = {k: sub(v, node.where) for k, v in node.attrs.items()}
-    return Node(node.tag, attrs, [_substitute(c, params) for c in node.children], node.where)
-
-
-def _parse_file(path: str, params: dict) -> tuple[list[Plugin], dict]:
-    """``(top-level plugins, parameters)`` of the XML file ``path``."""
-    path = os.fspath(path)
-    root = _expand_includes(_read_xml(path), path, (os.path.realpath(path),))
-    values = {}
-    for child in root.children:
-        if child.tag == "default":
-            name, value = child.attrs.get("name"), child.attrs.get("value")
-            if name is None or value is None:
-                raise SceneFileError(f"{child.where}: <default> needs name=\"...\" and value=\"...\"")
-            values.setdefault(name, value)
-    values.update({k: str(v) for k, v in params.items()})
-    root = _substitute(root, values)
-    plugins = [_plugin(c, os.path.dirname(path)) for c in root.children if c.tag != "default"]
-    return plugins, values
-
-
-def _numbers(text: str, where: str, what: str, count=None) -> np.ndarray:
-    try:
-        arr = np.asarray([float(x) for x in text.replace(",", " ").split()], np.float64)
-    except ValueError:
-        raise SceneFileError(f"{where}: {what} {text!r} is not numbers; write e.g. value=\"0.5, 0.5, 0.5\"") from None
-    if count is not None and len(arr) not in count:
-        raise SceneFileError(f"{where}: {what} {text!r} has {len(arr)} numbers; give {' or '.join(map(str, count))}")
-    return arr
-
-
-def _point(node: Node, what: str) -> np.ndarray:
-    if "value" in node.attrs:
-        v = _numbers(node.attrs["value"], node.where, what, (1, 3))
-        return np.repeat(v, 3) if len(v) == 1 else v
-    try:
-        return np.asarray([float(node.attrs.get(k, 0.0)) for k in "xyz"])
-    except ValueError:
-        raise SceneFileError(f"{node.where}: <{node.tag}> x, y, z must be numbers") from None
-
-
-def _rotation(axis, degrees) -> np.ndarray:
-    axis = np.asarray(axis, np.float64)
-    axis = axis / np.linalg.norm(axis)
-    a = math.radians(degrees)
-    c, s = math.cos(a), math.sin(a)
-    x, y, z = axis
-    r = np.array([[c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
-                  [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
-                  [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)]])
-    m = np.eye(4)
-    m[:3, :3] = r
-    return m
-
-
-def look_at_matrix(origin, target, up) -> np.ndarray:
-    """Mitsuba's ``lookat``: columns ``left, up', forward, origin`` (camera +x is left, +y up)."""
-    origin, target, up = (np.asarray(v, np.float64) for v in (origin, target, up))
-    d = target - origin
-    d = d / np.linalg.norm(d)
-    left = np.cross(up, d)
-    if np.linalg.norm(left) < 1e-12:
-        raise ValueError("up is parallel to the viewing direction")
-    left = left / np.linalg.norm(left)
-    new_up = np.cross(d, left)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = left, new_up, d, origin
-    return m
-
-
-def _transform(node: Node) -> np.ndarray:
-    m = np.eye(4)
-    for op in node.children:
-        t = np.eye(4)
-        if op.tag == "translate":
-            t[:3, 3] = _point(op, "translate")
-        elif op.tag == "scale":
-            if "value" in op.attrs:
-                t[:3, :3] = np.diag(_point(op, "scale"))
-            else:  # Mitsuba: an axis not given scales by 1
-                try:
-                    t[:3, :3] = np.diag([float(op.attrs.get(k, 1.0)) for k in "xyz"])
-                except ValueError:
-                    raise SceneFileError(f"{op.where}: <scale> x, y, z must be numbers") from None
-        elif op.tag == "rotate":
-            if "angle" not in op.attrs:
-                raise SceneFileError(f"{op.where}: <rotate> needs angle=\"degrees\" and an axis x/y/z or value")
-            axis = _point(op, "rotate axis")
-            if not np.any(axis):
-                raise SceneFileError(f"{op.where}: <rotate> has no axis; give x=\"1\", y=\"1\", z=\"1\" or value")
-            t = _rotation(axis, float(op.attrs["angle"]))
-        elif op.tag == "matrix":
-            v = _numbers(op.attrs.get("value", ""), op.where, "matrix", (9, 16))
-            if len(v) == 9:
-                t[:3, :3] = v.reshape(3, 3)
-            else:
-                t = v.reshape(4, 4)
-        elif op.tag == "lookat":
-            try:
-                origin, target = (_numbers(op.attrs[k], op.where, k, (3,)) for k in ("origin", "target"))
-            except KeyError as e:
-                raise SceneFileError(f"{op.where}: <lookat> needs {e.args[0]}=\"x, y, z\"") from None
-            up = _numbers(op.attrs.get("up", "0, 1, 0"), op.where, "up", (3,))
-            try:
-                t = look_at_matrix(origin, target, up)
-            except ValueError as e:
-                raise SceneFileError(f"{op.where}: <lookat>: {e}; give another up") from None
-        else:
-            raise SceneFileError(f"{op.where}: <{op.tag}> is not a transform; use translate, scale, rotate, "
-                                 "matrix or lookat")
-        m = t @ m  # Mitsuba applies the operations in the order written
-    return m
-
-
-def _plugin(node: Node, folder: str) -> Plugin:
-    if node.tag not in SUPPORTED and node.tag not in ("texture",):
-        known = ", ".join(list(SUPPORTED) + ["include", "default", "ref"])
-        if node.tag in PROPERTY_TAGS:
-            raise SceneFileError(f"{node.where}: <{node.tag}> directly in <scene>; put it inside a plugin")
-        raise SceneFileError(f"{node.where}: unknown element <{node.tag}>; jaxrt reads {known}")
-    kind = node.attrs.get("type")
-    if kind is None:
-        raise SceneFileError(f"{node.where}: <{node.tag}> needs type=\"...\"; one of "
-                             f"{', '.join(SUPPORTED.get(node.tag, ()))}")
-    p = Plugin(node.tag, kind, node.attrs.get("id"), node.attrs.get("name"), where=node.where)
-    p.props["__folder__"] = (folder, node.where)
-    for c in node.children:
-        name = c.attrs.get("name")
-        if c.tag in PROPERTY_TAGS:
-            if name is None:
-                raise SceneFileError(f"{c.where}: <{c.tag}> needs name=\"...\"")
-            p.props[name] = (_value(c), c.where)
-        elif c.tag == "ref":
-            if "id" not in c.attrs:
-                raise SceneFileError(f"{c.where}: <ref> needs id=\"...\" naming an object declared with that id")
-            p.objects.append(("ref", c.attrs["id"], name, c.where))
-        else:
-            child = _plugin(c, folder)
-            p.objects.append(child)
-    return p
-
-
-def _value(node: Node):
-    v = node.attrs.get("value")
-    if node.tag == "transform":
-        return _transform(node)
-    if node.tag in ("point", "vector"):
-        return _point(node, node.tag)
-    if v is None:
-        raise SceneFileError(f"{node.where}: <{node.tag} name=\"{node.attrs.get('name')}\"> needs value=\"...\"")
-    if node.tag == "float":
-        return float(_numbers(v, node.where, "float", (1,))[0])
-    if node.tag == "integer":
-        try:
-            return int(v)
-        except ValueError:
-            raise SceneFileError(f"{node.where}: integer {v!r} is not a whole number") from None
-    if node.tag == "boolean":
-        if v.lower() not in ("true", "false"):
-            raise SceneFileError(f"{node.where}: boolean {v!r}; write true or false")
-        return v.lower() == "true"
-    if node.tag == "string":
-        return v
-    if node.tag == "rgb":
-        arr = _numbers(v, node.where, "rgb", (1, 3))
-        return np.repeat(arr, 3) if len(arr) == 1 else arr
-    if node.tag == "spectrum":
-        if ":" in v:
-            raise SceneFileError(f"{node.where}: a sampled spectrum ({v[:30]!r}); jaxrt renders in RGB: "
-                                 "give <rgb name=\"...\" value=\"r, g, b\"/> instead")
-        return np.repeat(_numbers(v, node.where, "spectrum", (1,)), 3)
-    raise AssertionError(node.tag)
-
-
-# Dicts (Mitsuba's load_dict) -------------------------------------------------
-
-_CATEGORY_OF = {t: cat for cat, types in SUPPORTED.items() for t in types}
-
-
-def _dict_value(v, where):
-    if hasattr(v, "matrix"):  # a mi.ScalarTransform4f
-        return np.asarray(v.matrix, np.float64).reshape(4, 4)
-    if isinstance(v, dict) and v.get("type") in ("rgb", "spectrum"):
-        value = v.get("value")
-        if isinstance(value, (list, tuple)) and len(value) and isinstance(value[0], (list, tuple)):
-            raise SceneFileError(f"{where}: a sampled spectrum; jaxrt renders in RGB: give {{'type': 'rgb', ...}}")
-        arr = np.atleast_1d(np.asarray(value, np.float64))
-        return np.repeat(arr, 3) if arr.shape == (1,) else arr
-    if isinstance(v, (list, tuple, np.ndarray)):
-        arr = np.asarray(v, np.float64)
-        return arr
-    return v
-
-
-def _from_dict(d: dict, where: str, folder: str, name=None, category=None) -> Plugin:
-    if not isinstance(d, dict) or "type" not in d:
-        raise SceneFileError(f"{where}: expected a dict with a 'type'; got {type(d).__name__}")
-    kind = d["type"]
-    category = category or _CATEGORY_OF.get(kind)
-    if category is None:
-        supported = "; ".join(f"{c}: {', '.join(t)}" for c, t in SUPPORTED.items())
-        raise SceneFileError(f"{where}: unknown plugin type {kind!r}; jaxrt reads {supported}")
-    p = Plugin(category, kind, d.get("id"), name, where=where)
-    p.props["__folder__"] = (folder, where)
-    for key, v in d.items():
-        if key in ("type", "id"):
-            continue
-        at = f"{where}[{key!r}]"
-        if isinstance(v, dict) and v.get("type") == "ref":
-            p.objects.append(("ref", v.get("id"), key, at))
-        elif isinstance(v, dict) and v.get("type") not in ("rgb", "spectrum"):
-            p.objects.append(_from_dict(v, at, folder, name=key))
-        else:
-            p.props[key] = (_dict_value(v, at), at)
-    return p
-
-
-# --------------------------------------------------------------------------
-# 2. Interpretation
-# --------------------------------------------------------------------------
-
-
-class _Props:
-    """Typed access to a plugin's properties; :meth:`done` refuses any left unread."""
-
-    def __init__(self, plugin: Plugin):
-        self.p = plugin
-
-    def get(self, name, kind, default=None, required=False):
-        if name not in self.p.props:
-            if required:
-                raise SceneFileError(f"{self.p.label()} needs the property {name!r}")
-            return default
-        self.p.used.add(name)
-        value, where = self.p.props[name]
-        ok = {
-            "float": lambda v: isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool),
-            "int": lambda v: isinstance(v, (int, np.integer)) and not isinstance(v, bool),
-            "bool": lambda v: isinstance(v, (bool, np.bool_)),
-            "str": lambda v: isinstance(v, str),
-            "rgb": lambda v: (isinstance(v, np.ndarray) and v.shape == (3,)) or (
-                isinstance(v, (int, float)) and not isinstance(v, bool)),
-            "point": lambda v: isinstance(v, np.ndarray) and v.shape == (3,),
-            "transform": lambda v: isinstance(v, np.ndarray) and v.shape == (4, 4),
-        }[kind]
-        if not ok(value):
-            raise SceneFileError(f"{where}: {name!r} of {self.p.label().split(': ', 1)[1]} is {value!r}; "
-                                 f"expected a {kind}")
-        if kind == "rgb" and not isinstance(value, np.ndarray):
-            value = np.full(3, float(value))
-        return value
-
-    def done(self, ignored=()):
-        for name in self.p.props:
-            if name == "__folder__" or name in self.p.used or name in ignored:
-                continue
-            where = self.p.props[name][1]
-            reads = sorted(n for n in READS.get((self.p.category, self.p.type), ()) if n not in ignored)
-            raise SceneFileError(f"{where}: jaxrt does not read property {name!r} of "
-                                 f"{self.p.label().split(': ', 1)[1]}; remove it"
-                                 + (f" (jaxrt reads {', '.join(reads)})" if reads else ""))
-
-
-#: The properties jaxrt reads, per plugin (for the message when one is not).
-READS = {
-    ("shape", "obj"): ("filename", "to_world", "face_normals", "flip_normals"),
-    ("shape", "ply"): ("filename", "to_world", "face_normals", "flip_normals"),
-    ("shape", "rectangle"): ("to_world", "flip_normals"),
-    ("shape", "cube"): ("to_world", "flip_normals"),
-    ("shape", "disk"): ("to_world", "flip_normals"),
-    ("shape", "sphere"): ("center", "radius", "to_world", "flip_normals"),
-    ("bsdf", "diffuse"): ("reflectance",),
-    ("bsdf", "conductor"): ("material", "eta", "k", "specular_reflectance"),
-    ("bsdf", "roughconductor"): ("material", "eta", "k", "specular_reflectance", "alpha", "distribution"),
-    ("bsdf", "dielectric"): ("int_ior", "ext_ior"),
-    ("bsdf", "roughdielectric"): ("int_ior", "ext_ior", "alpha", "distribution"),
-    ("bsdf", "plastic"): ("diffuse_reflectance", "int_ior", "ext_ior", "nonlinear"),
-    ("bsdf", "blendbsdf"): ("weight",),
-    ("emitter", "point"): ("position", "intensity", "to_world"),
-    ("emitter", "area"): ("radiance",),
-    ("emitter", "constant"): ("radiance",),
-    ("sensor", "perspective"): ("fov", "fov_axis", "to_world"),
-    ("film", "hdrfilm"): ("width", "height"),
-    ("integrator", "direct"): (),
-    ("integrator", "path"): ("max_depth", "rr_depth"),
-}
-#: Accepted and without effect in jaxrt (documented in docs/scene-files.md).
-IGNORED = {
-    "sensor": ("near_clip", "far_clip"),
-    "film": ("pixel_format", "component_format", "file_format", "sample_border", "banner"),
-    "sampler": ("seed",),
-    "rfilter": ("stddev", "radius"),
-    "integrator": ("emitter_samples", "bsdf_samples", "shading_samples", "hide_emitters"),
-    "emitter": ("scale",),
-}
-
-
-def _ior(props: _Props, name, default):
+def _ior(props: Props, name, default):
     v = props.get(name, "float", None) if not isinstance(props.p.props.get(name, (None,))[0], str) else None
     if v is not None:
         return float(v)
@@ -477,7 +66,7 @@ def _ior(props: _Props, name, default):
     return default
 
 
-def _alpha(p: Plugin, props: _Props) -> float:
+def _alpha(p: Plugin, props: Props) -> float:
     """A rough BSDF's GGX alpha: Mitsuba's ``alpha`` (default 0.1), isotropic, GGX or Beckmann's alpha."""
     for name in ("alpha_u", "alpha_v"):
         if name in p.props:
@@ -499,7 +88,7 @@ def _alpha(p: Plugin, props: _Props) -> float:
     return alpha
 
 
-def _conductor(p: Plugin, props: _Props) -> dict:
+def _conductor(p: Plugin, props: Props) -> dict:
     """``conductor`` / ``roughconductor``: a named metal (``material``) or ``eta`` and ``k``.
 
     A smooth conductor with ``material="none"`` (Mitsuba's default: reflectance 1
@@ -630,7 +219,7 @@ class _Builder:
     def _material(self, p: Plugin) -> dict:
         from .. import materials
 
-        props = _Props(p)
+        props = Props(p)
         self._check_children(p, ("bsdf",))
         inner = [self._resolve(o) for o in p.objects]
         if p.type == "diffuse":
@@ -695,7 +284,7 @@ class _Builder:
     def _shape(self, p: Plugin):
         from ..meshes import Mesh, MeshError, load_mesh
 
-        props = _Props(p)
+        props = Props(p)
         self._check_children(p, ("bsdf", "emitter"))
         emitters = self._objects(p, "emitter")
         row = self._shape_row(p)
@@ -765,7 +354,7 @@ class _Builder:
     # Emitters ------------------------------------------------------------------
 
     def _area(self, shape: Plugin, e: Plugin, mesh, row: int) -> int:
-        props = _Props(e)
+        props = Props(e)
         radiance = props.get("radiance", "rgb", np.ones(3))
         props.done(IGNORED["emitter"])
         if self.area is not None:
@@ -788,7 +377,7 @@ class _Builder:
         return len(self.rows) - 1
 
     def _emitter(self, p: Plugin):
-        props = _Props(p)
+        props = Props(p)
         if p.type == "point":
             m = props.get("to_world", "transform", None)
             position = props.get("position", "point", None)
@@ -820,13 +409,13 @@ class _Builder:
         if self.sensor is None:
             return cam.make_camera(width or 500, height or 500)
         p = self.sensor
-        props = _Props(p)
+        props = Props(p)
         self._check_children(p, ("film", "sampler"))
         films = self._objects(p, "film")
         w, h = FILM_DEFAULT
         self.spp = 1
         for f in films:
-            fp = _Props(f)
+            fp = Props(f)
             if f.type != "hdrfilm":
                 raise SceneFileError(f"{f.label()}: use <film type=\"hdrfilm\">")
             w, h = fp.get("width", "int", w), fp.get("height", "int", h)
@@ -835,10 +424,10 @@ class _Builder:
                 if r.category != "rfilter" or r.type not in SUPPORTED["rfilter"]:
                     raise SceneFileError(f"{r.label()}: jaxrt reads rfilter box, tent or gaussian here (and "
                                          "averages each pixel's samples with equal weights)")
-                _Props(r).done(IGNORED["rfilter"])
+                Props(r).done(IGNORED["rfilter"])
             fp.done(IGNORED["film"])
         for s in self._objects(p, "sampler"):
-            sp = _Props(s)
+            sp = Props(s)
             if s.type not in SUPPORTED["sampler"]:
                 raise SceneFileError(f"{s.label()}: jaxrt has no sampler {s.type!r}; use independent")
             self.spp = sp.get("sample_count", "int", 4)
@@ -892,7 +481,7 @@ class _Builder:
             changes["aa"] = f"jittered:{spp}:all"
         p = self.integrator
         if p is not None:
-            props = _Props(p)
+            props = Props(p)
             if p.type == "direct":
                 changes["integrator"] = "direct"
             elif p.type == "path":
@@ -950,7 +539,7 @@ def _parallelogram(mesh):
 
 def film_size(path) -> tuple[int, int]:
     """``(width, height)`` of the scene file's film (Mitsuba's default 768 x 576 without one)."""
-    plugins, _ = _parse_file(path, {})
+    plugins, _ = parse_file(path, {})
     w, h = FILM_DEFAULT
     for p in plugins:
         if p.category == "sensor":
@@ -991,11 +580,11 @@ def load_scene(source, *, width: int | None = None, height: int | None = None, *
         if source.get("type") != "scene":
             raise SceneFileError("dict: the top level must be {'type': 'scene', ...}")
         folder = os.getcwd()
-        plugins = [_from_dict(v, f"dict[{k!r}]", folder) for k, v in source.items() if k != "type"]
+        plugins = [from_dict(v, f"dict[{k!r}]", folder) for k, v in source.items() if k != "type"]
         extras, name = {k: str(v) for k, v in params.items()}, "dict"
     else:
         path = os.fspath(source)
-        plugins, extras = _parse_file(path, params)
+        plugins, extras = parse_file(path, params)
         name = os.path.splitext(os.path.basename(path))[0]
     b = _Builder(plugins, extras, name)
     camera = b.camera(width, height)
@@ -1027,7 +616,7 @@ def _extra_vec(extras, key, default):
     text = extras.get(EXTRA + key)
     if text is None:
         return default
-    return _numbers(text, f"parameter {EXTRA}{key}", key, (1, 3))
+    return numbers(text, f"parameter {EXTRA}{key}", key, (1, 3))
 
 
 def _with_area_light(scene, area, extras):
