@@ -465,10 +465,23 @@ def _map_axis(values, scale: float, axis: int):
     return _apply_rows(values, _axis_map(values.shape[axis], float(scale)), axis)
 
 
+def _resize_axis(values, n_out: int, axis: int):
+    """``values`` resampled along ``axis`` to ``n_out`` pixels by :func:`_axis_resize`, light kept.
+
+    Down by a whole factor ``d`` the box filter's weights are all 1 over
+    blocks of ``d``: the same sums as a reshape and a reduction, which XLA:CPU
+    runs several times faster than the gathers (and keeps out of an FFT's
+    padding loop)."""
+    n_in = values.shape[axis]
+    if n_in > n_out and n_in % n_out == 0:
+        blocks = values.shape[:axis] + (n_out, n_in // n_out) + values.shape[axis + 1:]
+        return values.reshape(blocks).sum(axis + 1)
+    return _apply_rows(values, _axis_resize(n_in, n_out), axis)
+
+
 def _resize(values, height: int, width: int, axes: tuple[int, int] = (0, 1)):
-    """``values`` resampled along ``axes`` to ``height x width`` by :func:`_axis_resize`, light kept."""
-    out = _apply_rows(values, _axis_resize(values.shape[axes[0]], height), axes[0])
-    return _apply_rows(out, _axis_resize(values.shape[axes[1]], width), axes[1])
+    """``values`` resampled along ``axes`` to ``height x width`` (:func:`_resize_axis`), light kept."""
+    return _resize_axis(_resize_axis(values, height, axes[0]), width, axes[1])
 
 
 def _convolve(values, spectrum, shape: tuple[int, int]):

@@ -125,6 +125,10 @@ def test_axis_maps_and_resizes_keep_every_pixels_light(scale):
         dense = np.zeros((n_out, n_in))
         np.add.at(dense, (np.repeat(np.arange(n_out), rows.shape[1]), rows.ravel()), weights.ravel())
         np.testing.assert_allclose(dense.sum(0), 1.0, rtol=1e-6)
+    # a whole-factor reduction takes the reshape path: the same sums as the box filter's rows
+    x = np.random.default_rng(1).uniform(size=(40, 48, 3)).astype(np.float32)
+    rows_path = F._apply_rows(F._apply_rows(jnp.asarray(x), F._axis_resize(40, 20), 0), F._axis_resize(48, 12), 1)
+    np.testing.assert_allclose(np.asarray(F._resize(jnp.asarray(x), 20, 12)), np.asarray(rows_path), rtol=1e-6)
 
 
 def test_flare_is_differentiable_with_finite_gradients():
