@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import emitters, materials
+from .._compact import compact
 from .._types import Array
 from ..camera import camera_rays
 from ..sampling import hash_ints, orthonormal_basis, sample_2d, uniform_sphere
@@ -59,6 +60,10 @@ BATCH = 1024
 DEFAULT_DEPTH = 10
 #: The photon streams' seed is the image seed xor this (decorrelated from the camera's).
 PHOTON_SEED = 0x5EED_F07
+#: Photons traced together in a bounce of the photon wavefront (:func:`trace_photons`).
+PHOTON_BATCH = 4096
+#: Photons looked at together by :func:`gather` (its work items, whatever cells they sit in).
+GATHER_CHUNK = 4096
 #: Cell offsets of the 3 x 3 x 3 neighbourhood.
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], np.int32)
 
@@ -195,61 +200,86 @@ def _hash(cell: Array, table: int) -> Array:
 
 def trace_photons(scene, settings, intersector, table, lt, seed, index, pid=None):
     """Trace pass ``index``'s photons: ``(position, direction, flux, stored)``, each ``(D - 1, P)``
-    (``D`` = :func:`depth_bound`): photon ``p``'s hit after its ``j + 1``-th bounce (the last
-    segment's BSDF sample is drawn and unused: one loop body for every depth).
+    (``D`` = :func:`depth_bound`): photon ``p``'s hit after its ``j + 1``-th bounce.
+
+    A wavefront: each bounce compacts the live photons to the front
+    (:func:`jaxrt._compact.compact`) and traces them :data:`PHOTON_BATCH` at a
+    time, so a photon that died (absorbed, escaped, rouletted) costs nothing at
+    later bounces, and the bounces stop when none is left. A photon's numbers
+    depend only on ``(seed, photon id, pass)``, never on where it sits in the
+    wavefront.
 
     ``pid`` ``(P,)`` uint32: the photons to trace (default all ``settings.photons`` of them);
-    ids from ``settings.photons`` on are padding, traced but never stored."""
+    ids from ``settings.photons`` on are padding, never traced or stored."""
     D = depth_bound(settings)
     pid = jnp.arange(settings.photons, dtype=jnp.uint32) if pid is None else pid
     P = pid.shape[0]
+    B = min(PHOTON_BATCH, P)
     key = jnp.asarray(seed, jnp.uint32) ^ jnp.uint32(PHOTON_SEED)
-    sample = jnp.broadcast_to(jnp.asarray(index, jnp.uint32), (P,))
 
-    def u(dim):
-        return sample_2d("independent", key, pid, sample, dim)
+    def u(ids, dim):
+        return sample_2d("independent", key, ids, jnp.broadcast_to(jnp.asarray(index, jnp.uint32), ids.shape), dim)
 
-    (u_pick, u_side), (u1, u2), (u3, u4) = u(0), u(1), u(2)
+    # every photon leaves its light at once (a cheap vector step), then the wavefront bounces them
+    (u_pick, u_side), (u1, u2), (u3, u4) = u(pid, 0), u(pid, 1), u(pid, 2)
     o, d, beta, n = emit(scene, table, lt, u_pick, u_side, u1, u2, u3, u4)
     o = o + n * (1e-4 * (1.0 + jnp.maximum(jnp.maximum(jnp.abs(o.x), jnp.abs(o.y)), jnp.abs(o.z))))
-    alive = (_max3(beta) > 0) & (pid < settings.photons)
+    rays = (o, d, beta, (_max3(beta) > 0) & (pid < settings.photons))
+
     third = "rough_dielectric" in _kinds(scene)
 
-    def step(j, carry):
-        o, d, beta, alive, pos, dirs, flux, stored = carry
+    def step(j, ids, o, d, beta, alive):
+        """Bounce ``j`` of ``B`` photons: their next ray, flux and liveness, and what they store."""
         srf = surface(scene, o, d, intersector.closest(scene, o, d), table)
         it = interaction(scene, srf, d, "physical")
         alive = alive & srf.hit
         # the first hit (j = 0) is direct light, which next-event estimation gives: not stored
         store = alive & (j >= 1) & (_max3(bsdf_eval(scene, it, srf.normal)) > 0)  # a non-delta part
-        slot = jnp.maximum(j - 1, 0)
-        put = lambda full, part: jax.lax.dynamic_update_index_in_dim(  # noqa: E731
-            full, jnp.where(store, part, full[slot]), slot, 0)
-        pos = V3(*(put(a, b) for a, b in zip(pos, srf.point)))
-        dirs = V3(*(put(a, b) for a, b in zip(dirs, d)))
-        flux = V3(*(put(a, b) for a, b in zip(flux, beta)))
-        stored = put(stored, store)
-        v1, v2 = u(3 + 3 * j)
-        v3 = u(4 + 3 * j)[0] if third else None
+        here = (srf.point, d, beta, store)
+        v1, v2 = u(ids, 3 + 3 * j)
+        v3 = u(ids, 4 + 3 * j)[0] if third else None
         bs = bsdf_sample(scene, it, v1, v2, v3)
         w = bs.weight * (bs.eta * bs.eta)  # flux: undo the radiance scaling of a refraction
         new = beta * w
         # Russian roulette keeping the flux about constant (pbrt-v4's SPPM)
         q = jnp.minimum(_max3(new) / jnp.maximum(_max3(beta), 1e-30), 1.0)
-        u_rr = u(5 + 3 * j)[1]
-        alive = alive & (u_rr < q) & (_max3(new) > 0)
+        u_rr = u(ids, 5 + 3 * j)[1]
+        alive = alive & (u_rr < q) & (_max3(new) > 0) & (j + 1 < D)
         beta = new * (1.0 / jnp.where(q > 0, q, 1.0))
         side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
         o = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
-        return o, bs.direction, beta, alive, pos, dirs, flux, stored
+        return (o, bs.direction, beta, alive), here
 
     zeros = jnp.zeros((max(D - 1, 1), P), jnp.float32)
-    z3 = V3(zeros, zeros, zeros)
-    carry = (o, d, beta, alive, z3, z3, z3, jnp.zeros(zeros.shape, bool))
+    out = (V3(zeros, zeros, zeros), V3(zeros, zeros, zeros), V3(zeros, zeros, zeros), jnp.zeros(zeros.shape, bool))
+
+    def bounce(carry):
+        j, rays, out = carry
+        order = compact(rays[3], P + B, fill=P)
+        n = jnp.sum(rays[3], dtype=jnp.int32)
+
+        def batch(b, c):
+            rays, out = c
+            idx = jax.lax.dynamic_slice_in_dim(order, b * B, B)
+            lane = jnp.minimum(idx, P - 1)
+            ids = pid[lane]
+            o, d, beta, alive = jax.tree.map(lambda a: a[lane], rays)
+            alive = alive & (idx < P)
+            new, (pos, dirs, flux, store) = step(j, ids, o, d, beta, alive)
+            rays = jax.tree.map(lambda full, part: full.at[idx].set(part, mode="drop"), rays, new)
+            slot = jnp.maximum(j - 1, 0)
+            at = jnp.where(store, idx, P)  # not stored: dropped
+            put = lambda full, part: full.at[slot, at].set(part, mode="drop")  # noqa: E731
+            out = jax.tree.map(put, out, (pos, dirs, flux, store))
+            return rays, out
+
+        rays, out = jax.lax.fori_loop(0, (n + B - 1) // B, batch, (rays, out))
+        return j + 1, rays, out
+
     # a loop, not an unrolled chain: the compiled program does not grow with max_depth
-    carry = jax.lax.fori_loop(0, D, step, carry)
-    _, _, _, _, pos, dirs, flux, stored = carry
-    return pos, dirs, V3(*(jnp.where(stored, c, 0.0) for c in flux)), stored
+    _, _, out = jax.lax.while_loop(lambda c: (c[0] < D) & jnp.any(c[1][3]), bounce,
+                                   (jnp.int32(0), rays, out))
+    return out
 
 
 def photon_map(scene, settings, intersector, table, lt, seed, index, size=None, axis: str | None = None
@@ -278,51 +308,80 @@ def photon_map(scene, settings, intersector, table, lt, seed, index, size=None, 
     size = initial_radius(scene, settings, lt) if size is None else size
     cell = _cell(pos, size)
     key = jnp.where(stored, _hash(cell, T), T)
-    order = jnp.argsort(key, stable=True)
+    # Sorting all S = (D - 1) P slots costs ~10x sorting the few stored ones (0.6 per photon in
+    # fig29_caustics): the stored slots, compacted in slot order, are sorted when they fit in
+    # C = P, else (a scene that stores more: high albedo, many bounces) all S slots are. Both
+    # sorts are stable over the slots in the same order: the same map, whichever runs.
+    C = min(settings.photons, S)
+
+    def few():
+        front = compact(stored, C, fill=S - 1)
+        order = front[jnp.argsort(key[front], stable=True)]
+        return jnp.concatenate([order, jnp.full((S - C,), S - 1, jnp.int32)]) if S > C else order
+
+    def every():
+        return jnp.argsort(key, stable=True).astype(jnp.int32)
+
+    order = jax.lax.cond(jnp.sum(stored, dtype=jnp.int32) <= C, few, every)
+    skey = jnp.where(jnp.arange(S) < jnp.sum(stored, dtype=jnp.int32), key[order], T)
     take = lambda v: V3(*(c[order] for c in v))  # noqa: E731
-    return PhotonMap(take(pos), take(dirs), take(flux), cell[order], key[order], size, T)
+    return PhotonMap(take(pos), take(dirs), take(flux), cell[order], skey, size, T)
 
 
 def gather(scene, pm: PhotonMap, srf, it, radius) -> tuple[Array, V3]:
     """Photons within ``radius (B,)`` of the visible points ``srf``: ``(M (B,), sum f flux V3)``
-    (``f`` the BSDF at the visible point toward where each photon came from)."""
+    (``f`` the BSDF at the visible point toward where each photon came from).
+
+    The work is the photons of each point's neighbouring cells that its
+    sphere reaches (a cell whose box is farther than ``radius`` holds no
+    photon within it: skipped), laid end to end: item ``w`` is photon
+    ``w - start[c]`` of (point, cell) pair ``c``. They run :data:`GATHER_CHUNK`
+    at a time, so the cost is the photons looked at, not the batch's fullest
+    cell times every pair."""
     B = radius.shape[0]
     cells = _cell(srf.point, pm.size)[:, None, :] + _OFFSETS[None]  # (B, 27, 3)
     h = _hash(cells, pm.table)
     lo = jnp.searchsorted(pm.key, h, side="left").astype(jnp.int32)
     hi = jnp.searchsorted(pm.key, h, side="right").astype(jnp.int32)
-    count = jnp.where(srf.hit[:, None], hi - lo, 0)
-    rep = lambda a: jnp.repeat(a, 27, axis=0)  # noqa: E731
-    srf27 = jax.tree.map(rep, srf._replace(table=None, textures=None))._replace(table=srf.table,
-                                                                              textures=srf.textures)
-    it27 = it._replace(srf=srf27, d=it.d.map(rep),
-                       refraction=None if it.refraction is None else jax.tree.map(rep, it.refraction))
-    r2 = rep(radius * radius)
-    flat_cells = cells.reshape(B * 27, 3)
-    x = srf27.point
+    x = jnp.stack(list(srf.point), -1)[:, None, :]  # (B, 1, 3)
+    box = cells.astype(jnp.float32) * pm.size
+    gap = jnp.maximum(jnp.maximum(box - x, x - (box + pm.size)), 0.0)
+    # a margin of a few ulps: a photon on a cell's face may be floored into either cell
+    reach = jnp.sum(gap * gap, -1) <= (radius * radius * 1.0001)[:, None] + 1e-12
+    count = jnp.where(srf.hit[:, None] & reach, hi - lo, 0).reshape(-1)  # (B * 27,)
+    ends = jnp.cumsum(count)
+    total = ends[-1]
+    starts = ends - count
+    lo, flat_cells = lo.reshape(-1), cells.reshape(B * 27, 3)
+    r2 = radius * radius
     S = pm.key.shape[0]
+    K = GATHER_CHUNK
+    bare = srf._replace(table=None, textures=None)
 
-    def body(carry):
-        j, m, phi = carry
-        idx = (lo + j).reshape(-1)
-        i = jnp.minimum(idx, S - 1)
-        valid = (j < count).reshape(-1) & jnp.all(pm.cell[i] == flat_cells, -1)
+    def chunk(k, carry):
+        m, phi = carry
+        w = k * K + jnp.arange(K, dtype=jnp.int32)
+        c = jnp.minimum(jnp.searchsorted(ends, w, side="right").astype(jnp.int32), B * 27 - 1)
+        b = c // 27
+        i = jnp.clip(lo[c] + (w - starts[c]), 0, S - 1)
+        valid = (w < total) & jnp.all(pm.cell[i] == flat_cells[c], -1)
+        take = lambda a: a[b]  # noqa: E731
+        sk = jax.tree.map(take, bare)._replace(table=srf.table, textures=srf.textures)
+        ik = it._replace(srf=sk, d=it.d.map(take),
+                         refraction=None if it.refraction is None else jax.tree.map(take, it.refraction))
         p = V3(pm.position.x[i], pm.position.y[i], pm.position.z[i])
-        dp = p - x
-        near = valid & (dot(dp, dp) < r2)
+        dp = p - sk.point
+        near = valid & (dot(dp, dp) < r2[b])
         wi = V3(-pm.direction.x[i], -pm.direction.y[i], -pm.direction.z[i])
-        fcos = bsdf_eval(scene, it27, wi)
-        cos = jnp.maximum(jnp.abs(dot(srf27.normal, wi)), 1e-6)
-        contrib = V3(*(jnp.where(near, f / cos * pm.flux[k][i], 0.0) for k, f in enumerate(fcos)))
-        m = m + jnp.sum(near.reshape(B, 27), 1, dtype=jnp.int32)
-        phi = V3(*(a + c.reshape(B, 27).sum(1) for a, c in zip(phi, contrib)))
-        return j + 1, m, phi
+        fcos = bsdf_eval(scene, ik, wi)
+        cos = jnp.maximum(jnp.abs(dot(sk.normal, wi)), 1e-6)
+        at = jnp.where(near, b, B)  # not near: dropped
+        m = m.at[at].add(1, mode="drop")
+        phi = V3(*(a.at[at].add(f / cos * pm.flux[n][i], mode="drop") for n, (a, f) in enumerate(zip(phi, fcos))))
+        return m, phi
 
     z = jnp.zeros((B,), jnp.float32)
-    jmax = jnp.max(count)
-    _, m, phi = jax.lax.while_loop(lambda c: c[0] < jmax, body, (jnp.int32(0), jnp.zeros((B,), jnp.int32),
-                                                                 V3(z, z, z)))
-    return m, phi
+    return jax.lax.fori_loop(0, (total + K - 1) // K, chunk, (jnp.zeros((B,), jnp.int32), V3(z, z, z)))
 
 
 # --------------------------------------------------------------------------
