@@ -118,6 +118,9 @@ def render_image(scene: Scene, camera: Camera, settings: Settings = Settings(), 
     seed = seed_word(seed)
     if settings.aa.enabled and not dense_aa(settings.aa):
         return render_antialiased(scene, camera, settings, seed)
+    frame = getattr(integrators.choose(scene, settings), "frame", None)
+    if frame is not None and not settings.aa.enabled:  # the integrator's own whole-frame route
+        return frame(scene, camera, settings, seed)
     out = chunked(lambda ids: pixel_colours(scene, camera, settings, ids, seed), n, settings.chunk_size)
     return out.reshape(camera.height, camera.width, 3)
 

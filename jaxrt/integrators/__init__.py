@@ -70,6 +70,12 @@ class Integrator(Protocol):
         ...
 
 
+#: An integrator may also define ``frame(scene, camera, settings, seed) -> (H, W, 3)``: a whole
+#: frame at once, which :func:`jaxrt.render.render_image` then calls instead of chunking
+#: ``radiance`` (the photon mapper: each photon pass is shared by every pixel of the frame,
+#: not traced again per chunk).
+
+
 from .direct import Direct  # noqa: E402
 from .local import continues  # noqa: E402
 from .path import Path  # noqa: E402

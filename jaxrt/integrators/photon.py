@@ -314,16 +314,19 @@ def photon_map(scene, settings, intersector, table, lt, seed, index, size=None, 
     # sorts are stable over the slots in the same order: the same map, whichever runs.
     C = min(settings.photons, S)
 
+    n = jnp.sum(stored, dtype=jnp.int32)
+
     def few():
         front = compact(stored, C, fill=S - 1)
-        order = front[jnp.argsort(key[front], stable=True)]
+        # the fill after the n stored slots sorts last (as an empty slot's key does)
+        order = front[jnp.argsort(jnp.where(jnp.arange(C) < n, key[front], T), stable=True)]
         return jnp.concatenate([order, jnp.full((S - C,), S - 1, jnp.int32)]) if S > C else order
 
     def every():
         return jnp.argsort(key, stable=True).astype(jnp.int32)
 
-    order = jax.lax.cond(jnp.sum(stored, dtype=jnp.int32) <= C, few, every)
-    skey = jnp.where(jnp.arange(S) < jnp.sum(stored, dtype=jnp.int32), key[order], T)
+    order = jax.lax.cond(n <= C, few, every)
+    skey = jnp.where(jnp.arange(S) < n, key[order], T)
     take = lambda v: V3(*(c[order] for c in v))  # noqa: E731
     return PhotonMap(take(pos), take(dirs), take(flux), cell[order], skey, size, T)
 
@@ -633,8 +636,19 @@ class Photon:
         """``None``, or why the scene or settings cannot be rendered by this integrator."""
         return physical_support(scene, settings, "photon mapping")
 
+    def frame(self, scene, camera, settings, seed) -> Array:
+        """The image ``(H, W, 3)`` after ``settings.photon_passes`` passes (what
+        :func:`jaxrt.render.render_image` calls): each pass's photons are traced once for the
+        whole frame (:func:`image_pass`), not once per chunk as :meth:`radiance` must."""
+        state = init_state(scene, settings, camera.width * camera.height)
+        state = jax.lax.fori_loop(0, settings.photon_passes, lambda k, st: image_pass(
+            scene, camera, settings, seed, st, k.astype(jnp.uint32)), state)
+        return estimate(state, settings.photon_passes, settings.photons).stack().reshape(
+            camera.height, camera.width, 3)
+
     def radiance(self, scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
-        """Colour of camera rays per component ``(N,)`` after ``settings.photon_passes`` passes."""
+        """Colour of camera rays per component ``(N,)`` after ``settings.photon_passes`` passes
+        (each call traces its own photons: :meth:`frame` shares them across a whole frame)."""
         if ctx.rows is None:
             raise NotImplementedError("the photon integrator renders camera rays only (ctx.rows names the camera)")
         with jax.named_scope("photons"):
