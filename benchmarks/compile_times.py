@@ -83,11 +83,11 @@ def child(root: Path, mode: str, name: str, size: int, cache: str = "off") -> di
     return result
 
 
-def measure(root: Path, name: str, size: int, runs: int) -> dict:
+def measure(root: Path, name: str, size: int, runs: int, lower: bool = True) -> dict:
     rows = []
     for _ in range(runs):
         cold = child(root, "cold", name, size)
-        low = child(root, "lower", name, size)
+        low = child(root, "lower", name, size) if lower else {"lower": float("nan"), "compile": float("nan")}
         with tempfile.TemporaryDirectory(prefix="jaxrt-cc-") as cache:
             child(root, "fill", name, size, cache)
             entries = len(os.listdir(cache))
@@ -107,6 +107,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1, help="presets at once (default 1; >1 disturbs the times)")
     parser.add_argument("--checkout", default=str(REPO), help="the checkout whose jaxrt is timed (default this one)")
     parser.add_argument("--no-size-check", action="store_true", help="skip cornell at 500 x 500")
+    parser.add_argument("--no-lower", action="store_true", help="skip the lower / XLA compile split (a third less time)")
     parser.add_argument("--out", default=None, help="also write the Markdown here")
     args = parser.parse_args()
     root = Path(args.checkout).resolve()
@@ -121,7 +122,7 @@ def main() -> None:
              f"checkout: {describe(root)}", f"load average before: {load()}"]
     print("\n".join(lines), file=sys.stderr, flush=True)
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
-        results = dict(zip(names, pool.map(lambda n: measure(root, n, args.size, args.runs), names)))
+        results = dict(zip(names, pool.map(lambda n: measure(root, n, args.size, args.runs, not args.no_lower), names)))
     first = next(iter(results.values()))
     lines.insert(4, f"jax {first['jax']}, jaxrt from {first['jaxrt']}")
     lines += [f"load average after presets: {load()}", ""]

@@ -77,11 +77,25 @@ def check_size(width, height) -> tuple[int, int]:
     return int(width), int(height)
 
 
+@jax.jit
+def _cos_sin(theta):
+    return jnp.cos(theta), jnp.sin(theta)
+
+
 def yaw_matrix(theta) -> Array:
-    """The report's eq. 2: rotation by ``theta`` radians about the y axis."""
-    c, s = jnp.cos(theta), jnp.sin(theta)
-    z, o = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
+    """The report's eq. 2: rotation by ``theta`` radians about the y axis.
+
+    A concrete scalar angle takes one small compiled program (cos and sin) and
+    assembles the matrix on the host; done op by op on the device it was five
+    programs, each compiled or loaded from the cache at every start.
+    """
+    if _traced(theta) or np.ndim(theta) != 0:
+        c, s = jnp.cos(theta), jnp.sin(theta)
+        z, o = jnp.zeros_like(c), jnp.ones_like(c)
+        return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
+    c, s = (np.asarray(v) for v in _cos_sin(np.float32(theta)))
+    z, o = np.float32(0), np.float32(1)
+    return jax.device_put(np.array([[c, z, s], [z, o, z], [-s, z, c]], np.float32))
 
 
 def _traced(*values) -> bool:
@@ -140,10 +154,10 @@ def make_camera(
     pos = _point("position", position)
     if not _traced(yaw):
         _real("yaw", yaw, "give the turn about the down axis in radians, e.g. yaw=0.3")
-    return Camera(
-        position=jnp.asarray(pos),
-        rotation=yaw_matrix(jnp.float32(yaw)),
-        focal=jnp.float32(f),
+    return Camera(  # device_put of host values: no compiled program (jnp.asarray compiles one per shape)
+        position=jax.device_put(pos),
+        rotation=yaw_matrix(jnp.float32(yaw) if _traced(yaw) else np.float32(yaw)),
+        focal=jax.device_put(np.float32(f)),
         width=width,
         height=height,
     )

@@ -41,13 +41,35 @@ def _colour():
     """colour-science, imported without its warning about a missing matplotlib.
 
     ``import colour`` imports ``colour.plotting``, which warns on every run of
-    a base install (no matplotlib) although jaxrt only uses the sRGB transfer
-    functions; exactly that warning is silenced, here and nowhere else.
+    a base install (no matplotlib) although jaxrt only uses its colour-matching
+    functions and colourspace matrices (the flare's spectra; the sRGB transfer
+    of a PNG is :func:`srgb_oetf`, no import); exactly that warning is
+    silenced, here and nowhere else.
     """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message='"Matplotlib" related API features are not available')
         import colour
     return colour
+
+
+#: IEC 61966-2-1 (sRGB): the linear segment below this linear value, the power law above.
+_SRGB_KNEE = 0.0031308
+
+
+def srgb_oetf(linear: np.ndarray) -> np.ndarray:
+    """The IEC 61966-2-1 sRGB transfer, linear [0, 1] float64 -> encoded [0, 1].
+
+    ``12.92 L`` up to ``L = 0.0031308``, ``1.055 L^(1/2.4) - 0.055`` above. In
+    NumPy rather than colour-science's ``cctf_encoding`` (which it matches bit
+    for bit, tests/test_io.py): ``import colour`` alone took 1-3 s of every
+    ``jaxrt render`` (it imports its plotting, scipy and matplotlib).
+    """
+    return np.where(linear <= _SRGB_KNEE, linear * 12.92, 1.055 * linear ** (1 / 2.4) - 0.055)
+
+
+def srgb_eotf(encoded: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`srgb_oetf`, encoded [0, 1] float64 -> linear (``cctf_decoding``'s formula)."""
+    return np.where(encoded <= _SRGB_KNEE * 12.92, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4)
 
 
 #: Values encoded per step: bounds encode_srgb's float64 temporaries (~32 MiB each).
@@ -56,12 +78,11 @@ _ENCODE_BLOCK = 1 << 22
 
 def encode_srgb(image, exposure: float = 0.0) -> np.ndarray:
     """Linear RGB -> 8-bit sRGB: scale by ``2**exposure``, clip to [0, 1], IEC 61966-2-1
-    transfer (colour-science), round.
+    transfer (:func:`srgb_oetf`), round.
 
     Works through the image in blocks, so a large frame needs its 8-bit output
     and a few small float64 temporaries, not several float64 copies of itself.
     """
-    colour = _colour()
     image = np.asarray(image)
     out = np.empty(image.shape, np.uint8)
     src, dst = image.reshape(-1), out.reshape(-1)
@@ -71,15 +92,13 @@ def encode_srgb(image, exposure: float = 0.0) -> np.ndarray:
         if scale != 1.0:
             linear = linear * scale
         linear = np.clip(np.nan_to_num(linear), 0.0, 1.0)
-        dst[k : k + _ENCODE_BLOCK] = np.round(colour.cctf_encoding(linear, function="sRGB") * 255.0)
+        dst[k : k + _ENCODE_BLOCK] = np.round(srgb_oetf(linear) * 255.0)
     return out
 
 
 def decode_srgb(pixels) -> np.ndarray:
     """8-bit sRGB -> linear float32 (the inverse of :func:`encode_srgb` up to quantisation)."""
-    colour = _colour()
-
-    return colour.cctf_decoding(np.asarray(pixels, np.float64) / 255.0, function="sRGB").astype(np.float32)
+    return srgb_eotf(np.asarray(pixels, np.float64) / 255.0).astype(np.float32)
 
 
 def _umask() -> int:

@@ -208,7 +208,7 @@ def render_tiles(
 
     def run(k, device):
         sc, cam = placed[device]
-        start, stride = jax.device_put((jnp.int32(k), jnp.int32(n_tiles)), device)
+        start, stride = jax.device_put((np.int32(k), np.int32(n_tiles)), device)
         return _render_tile(sc, cam, settings, start, stride, tile_size, seed)
 
     def collect(k, result):

@@ -55,12 +55,16 @@ def seed_word(seed) -> Array:
         while seed:
             h = mix(h ^ (seed & 0xFFFFFFFF))
             seed >>= 32
-        return jnp.asarray(np.uint32(h))
+        return jax.device_put(np.uint32(h))
     if hasattr(seed, "dtype") and jnp.issubdtype(seed.dtype, jnp.signedinteger) and not isinstance(seed, jax.core.Tracer):
         import numpy as np
 
         if np.any(np.asarray(seed) < 0):
             raise ValueError(f"seed: {seed!r} is negative; use a non-negative whole number")
+    if isinstance(seed, int):  # on the host: jnp.asarray would compile (or load) a conversion program
+        import numpy as np
+
+        return jax.device_put(np.uint32(seed))
     return jnp.asarray(seed, jnp.uint32) if not hasattr(seed, "dtype") or seed.dtype != jnp.uint32 else seed
 
 

@@ -557,8 +557,9 @@ def make_scene(
         raise SceneError("triangles/spheres: the scene is empty; add at least one primitive")
     _check_extent(tris, centers, radii)
 
-    f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
-    i32 = lambda x: jnp.asarray(np.asarray(x, np.int32))  # noqa: E731
+    # device_put, not jnp.asarray: the latter compiles (or loads from the cache) a program per shape
+    f32 = lambda x: jax.device_put(np.asarray(x, np.float32))  # noqa: E731
+    i32 = lambda x: jax.device_put(np.asarray(x, np.int32))  # noqa: E731
     scene = Scene(
         triangles=Triangles(points=f32(points), faces=i32(faces), material=i32(tri_mat),
                             normals=None if normals is None else f32(normals),

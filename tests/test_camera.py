@@ -39,6 +39,18 @@ def test_yaw_matrix_is_eq_2_and_orthonormal(theta):
     np.testing.assert_allclose(r, [[c, 0, s], [0, 1, 0], [-s, 0, c]], rtol=0, atol=ATOL)
 
 
+def test_host_yaw_matrix_has_the_bits_of_the_device_one():
+    """A concrete angle's matrix is built on the host around one compiled cos/sin
+    (start-up, issue 20); it must hold exactly the bits the traced (device) path
+    gives, signed zeros included (a -0 direction component flips 1/d)."""
+    import jax
+
+    thetas = np.concatenate([[0.0, -0.0, np.pi, -np.pi / 2], np.linspace(-10, 10, 2001)]).astype(np.float32)
+    device = jax.jit(jax.vmap(cam.yaw_matrix))(jnp.asarray(thetas))  # traced: the jnp path
+    host = np.stack([np.asarray(cam.yaw_matrix(t)) for t in thetas])
+    np.testing.assert_array_equal(host.view(np.uint32), np.asarray(device).view(np.uint32))
+
+
 @settings(max_examples=50)
 @given(angles, angles)
 def test_turning_twice_stays_orthonormal_and_adds_angles(a, b):

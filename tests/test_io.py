@@ -38,6 +38,23 @@ def test_srgb_transfer_matches_the_standard():
     np.testing.assert_allclose(decode_srgb(np.array([188])), [0.5029], atol=1e-4)
 
 
+def test_srgb_transfer_is_colour_sciences_bit_for_bit():
+    """jaxrt's NumPy transfer (no colour-science import per render) gives the
+    very bits of colour-science's IEC 61966-2-1 functions, so no PNG changes."""
+    from jaxrt.io import _colour, srgb_eotf, srgb_oetf
+
+    colour = _colour()
+    knee = 0.0031308
+    linear = np.concatenate([np.linspace(0.0, 1.0, 200_001), np.nextafter(knee, [0.0, 1.0]), [knee]])
+    np.testing.assert_array_equal(srgb_oetf(linear), colour.cctf_encoding(linear, function="sRGB"))
+    encoded = np.concatenate([np.arange(256) / 255.0, np.linspace(0.0, 1.0, 200_001), [knee * 12.92]])
+    np.testing.assert_array_equal(srgb_eotf(encoded), colour.cctf_decoding(encoded, function="sRGB"))
+    # and so every 8-bit code and every encoded float32 image value on the way
+    values = np.linspace(-0.5, 1.5, 100_003).astype(np.float32)
+    expected = np.round(colour.cctf_encoding(np.clip(values.astype(np.float64), 0, 1), function="sRGB") * 255)
+    np.testing.assert_array_equal(encode_srgb(values), expected.astype(np.uint8))
+
+
 @pytest.mark.parametrize("name, message", [("a.jpg", "unknown image format '.jpg'"), ("a", "no suffix")])
 def test_unknown_format(tmp_path, image, name, message):
     with pytest.raises(ImageIOError, match=message):
