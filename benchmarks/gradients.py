@@ -3,7 +3,7 @@
     flock /tmp/jaxrt-bench.lock python benchmarks/gradients.py              # 256 x 256
     python benchmarks/gradients.py --size 64 --depths 1 2 4 8 --mitsuba-spp 64
 
-Three tables, in one run:
+Four tables, in one run:
 
 1. Per integrator (``direct`` on ``fig15``, ``whitted`` on ``fig17`` with
    ``max_bounces`` = ``--bounces``), at ``--size``: the forward frame as
@@ -23,6 +23,12 @@ Three tables, in one run:
    :func:`jaxrt.diff.render_image` (edge term off: albedo moves no edge)
    against Mitsuba's ``prb`` and ``prb_reparam`` or, from Mitsuba 3.6 on, ``prb_projective`` (``max_depth=2``), with
    times, Mitsuba's noise from ``--mitsuba-seeds`` seeds.
+4. The same gradient through the path integrator (``--path-depth``, default 4:
+   light bounced up to three times) at ``--path-size``, jaxrt's reverse mode of
+   its own estimator against Mitsuba's ``prb`` at the same ``max_depth``,
+   Russian roulette off in both.
+
+    python benchmarks/gradients.py --skip integrators depth mitsuba --path-size 64 --mitsuba-spp 16
 """
 
 from __future__ import annotations
@@ -175,6 +181,71 @@ def against_mitsuba(size: int, spp: int, seeds: int) -> None:
     print()
 
 
+def against_mitsuba_path(size: int, spp: int, seeds: int, max_depth: int) -> None:
+    """d(sum of the frame)/d(back wall albedo) through the path integrator against Mitsuba's ``prb``.
+
+    The course box, ``model="physical"``, no ambient, the point light; both
+    trace ``max_depth`` (jaxrt's ``max_depth`` is Mitsuba's: the exporter maps
+    one to the other) with Russian roulette out of reach (``rr_depth`` 100),
+    so both estimators are smooth in the albedo. jaxrt differentiates its
+    estimator in reverse mode (``gradients="interior"``, ``early_exit=False``,
+    ``compact=0``: a fixed trip count); Mitsuba replays the path (``prb``).
+    """
+    try:
+        import drjit as dr
+        import mitsuba as mi
+    except Exception as e:  # noqa: BLE001  (a missing or broken install: say so and go on)
+        print(f"## Mitsuba 3: not importable ({type(e).__name__}: {e}); table 4 skipped\n")
+        return
+    from peers import mitsuba_scene
+
+    mi.set_variant("llvm_ad_rgb")
+    print(f"## path, max_depth {max_depth}: d(sum of the frame)/d(back wall albedo), {size}x{size}, {spp} spp, "
+          f"mitsuba {mi.__version__} llvm_ad_rgb prb\n")
+    preset = jaxrt.get_preset("cornell", size, size)
+    scene = preset.scene.replace(ambient=jnp.zeros(3))
+    settings = preset.settings.replace(model="physical", integrator="path", gradients="interior", max_depth=max_depth,
+                                       rr_depth=100, early_exit=False, compact=0, spp=spp)
+    row = next(i for i, (name, _) in enumerate(jaxrt.scenes.cornell.SURFACES) if name == "back wall")
+
+    def loss(albedo, seed):
+        s = scene.replace(materials=scene.materials.replace(albedo=albedo))
+        return jnp.sum(jaxrt.render_image(s, preset.camera, settings, seed))
+
+    grad = jax.jit(jax.grad(loss))
+    seconds, compiled = compile_time(grad, scene.materials.albedo, jnp.uint32(0))
+    g = np.stack([np.asarray(compiled(scene.materials.albedo, jnp.uint32(s)))[row] for s in range(seeds)])
+    forward = jax.jit(loss)
+    value = np.mean([float(forward(scene.materials.albedo, jnp.uint32(s))) for s in range(seeds)])
+    t = time_in_turns({"jaxrt": lambda: jax.block_until_ready(compiled(scene.materials.albedo, jnp.uint32(0)))},
+                      repeats=3, rounds=1)
+    print("| renderer | spp | sum of the frame | d/d albedo (r, g, b) | std over seeds | median ms |")
+    print("|---|---:|---:|---|---|---:|")
+    print(f"| jaxrt path, reverse mode (compile {seconds:.1f} s) | {spp} | {value:.4f} | {np.round(g.mean(0), 4).tolist()} | "
+          f"{np.round(g.std(0), 4).tolist()} | {median_ms(t['jaxrt']):.1f} |")
+    with tempfile.TemporaryDirectory() as folder:
+        ms = mitsuba_scene(mi, scene, preset.camera, folder, spp)
+        m = mi.load_dict({"type": "prb", "max_depth": max_depth, "rr_depth": 100})
+        params = mi.traverse(ms)
+        key = next(k for k in params.keys() if k.startswith(f"mesh{row}.") and k.endswith("reflectance.value"))
+        values, sums, times = [], [], []
+        for s in range(seeds):
+            dr.enable_grad(params[key])
+            params.update()
+            start = time.perf_counter()
+            img = mi.render(ms, params, spp=spp, seed=s, integrator=m)
+            dr.backward(dr.sum(img))
+            gr = dr.grad(params[key])
+            values.append(np.asarray(gr).reshape(-1)[:3])
+            sums.append(float(np.asarray(img, np.float64).sum()))
+            times.append(time.perf_counter() - start)
+            dr.set_grad(params[key], 0)
+        v = np.stack(values)
+        print(f"| mitsuba prb | {spp} | {np.mean(sums):.4f} | {np.round(v.mean(0), 4).tolist()} | "
+              f"{np.round(v.std(0), 4).tolist()} | {median_ms(times[1:] or times):.1f} |")
+    print()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--size", type=int, default=256)
@@ -185,7 +256,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--mitsuba-spp", type=int, default=16)
     parser.add_argument("--mitsuba-seeds", type=int, default=4)
-    parser.add_argument("--skip", nargs="*", default=[], choices=["integrators", "depth", "mitsuba"])
+    parser.add_argument("--path-size", type=int, default=64)
+    parser.add_argument("--path-depth", type=int, default=4)
+    parser.add_argument("--skip", nargs="*", default=[], choices=["integrators", "depth", "mitsuba", "mitsuba-path"])
     args = parser.parse_args()
     header("gradients: forward+backward against forward, memory against depth, Mitsuba's prb")
     if "integrators" not in args.skip:
@@ -194,6 +267,8 @@ def main() -> None:
         memory_against_depth(args.depth_size, args.depths)
     if "mitsuba" not in args.skip:
         against_mitsuba(args.size, args.mitsuba_spp, args.mitsuba_seeds)
+    if "mitsuba-path" not in args.skip:
+        against_mitsuba_path(args.path_size, args.mitsuba_spp, args.mitsuba_seeds, args.path_depth)
 
 
 if __name__ == "__main__":
