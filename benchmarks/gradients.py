@@ -123,6 +123,36 @@ def memory_against_depth(size: int, depths) -> None:
     print()
 
 
+def jaxrt_albedo_gradients(loss, albedo, row: int, seeds: int):
+    """``jax.grad`` of ``loss(albedo, seed)``: compile seconds, row ``row`` of the gradient per seed
+    ``(seeds, 3)``, the mean loss over the seeds, and the median ms of one gradient."""
+    seconds, compiled = compile_time(jax.jit(jax.grad(loss)), albedo, jnp.uint32(0))
+    g = np.stack([np.asarray(compiled(albedo, jnp.uint32(s)))[row] for s in range(seeds)])
+    forward = jax.jit(loss)
+    value = float(np.mean([float(forward(albedo, jnp.uint32(s))) for s in range(seeds)]))
+    t = time_in_turns({"jaxrt": lambda: jax.block_until_ready(compiled(albedo, jnp.uint32(0)))}, repeats=3, rounds=1)
+    return seconds, g, value, median_ms(t["jaxrt"])
+
+
+def mitsuba_albedo_gradients(mi, dr, ms, integrator, row: int, spp: int, seeds: int):
+    """Mitsuba's d(sum of the frame)/d(albedo of mesh ``row``) per seed: gradients ``(seeds, 3)``,
+    the frames' sums and the seconds per gradient (forward and backward)."""
+    params = mi.traverse(ms)
+    key = next(k for k in params.keys() if k.startswith(f"mesh{row}.") and k.endswith("reflectance.value"))
+    values, sums, times = [], [], []
+    for s in range(seeds):
+        dr.enable_grad(params[key])
+        params.update()
+        start = time.perf_counter()
+        img = mi.render(ms, params, spp=spp, seed=s, integrator=integrator)
+        dr.backward(dr.sum(img))
+        values.append(np.asarray(dr.grad(params[key])).reshape(-1)[:3])
+        sums.append(float(np.asarray(img, np.float64).sum()))
+        times.append(time.perf_counter() - start)
+        dr.set_grad(params[key], 0)
+    return np.stack(values), sums, times
+
+
 def against_mitsuba(size: int, spp: int, seeds: int) -> None:
     try:
         import drjit as dr
@@ -145,15 +175,11 @@ def against_mitsuba(size: int, spp: int, seeds: int) -> None:
         return jnp.sum(diff.render_image(s, preset.camera, settings, seed, edges=edges, pixel_samples=spp,
                                          edge_samples=0))
 
-    grad = jax.jit(jax.grad(loss))
-    seconds, compiled = compile_time(grad, scene.materials.albedo, jnp.uint32(0))
-    g = np.stack([np.asarray(compiled(scene.materials.albedo, jnp.uint32(s)))[row] for s in range(seeds)])
-    t = time_in_turns({"jaxrt": lambda: jax.block_until_ready(compiled(scene.materials.albedo, jnp.uint32(0)))},
-                      repeats=3, rounds=1)
+    seconds, g, _, ms_per = jaxrt_albedo_gradients(loss, scene.materials.albedo, row, seeds)
     print("| renderer | spp | d/d albedo (r, g, b) | std over seeds | median ms |")
     print("|---|---:|---|---|---:|")
     print(f"| jaxrt diff.render_image (compile {seconds:.1f} s) | {spp} | {np.round(g.mean(0), 4).tolist()} | "
-          f"{np.round(g.std(0), 4).tolist()} | {median_ms(t['jaxrt']):.1f} |")
+          f"{np.round(g.std(0), 4).tolist()} | {ms_per:.1f} |")
     with tempfile.TemporaryDirectory() as folder:
         for integrator in ("prb", "prb_reparam", "prb_projective"):
             ms = mitsuba_scene(mi, scene, preset.camera, folder, spp)
@@ -162,20 +188,7 @@ def against_mitsuba(size: int, spp: int, seeds: int) -> None:
             except RuntimeError:  # prb_reparam left Mitsuba in 3.6, for prb_projective
                 print(f"| mitsuba {integrator} | not in this Mitsuba | | | |")
                 continue
-            params = mi.traverse(ms)
-            key = next(k for k in params.keys() if k.startswith(f"mesh{row}.") and k.endswith("reflectance.value"))
-            values, times = [], []
-            for s in range(seeds):
-                dr.enable_grad(params[key])
-                params.update()
-                start = time.perf_counter()
-                img = mi.render(ms, params, spp=spp, seed=s, integrator=m)
-                dr.backward(dr.sum(img))
-                gr = dr.grad(params[key])
-                values.append(np.asarray(gr).reshape(-1)[:3])
-                times.append(time.perf_counter() - start)
-                dr.set_grad(params[key], 0)
-            v = np.stack(values)
+            v, _, times = mitsuba_albedo_gradients(mi, dr, ms, m, row, spp, seeds)
             print(f"| mitsuba {integrator} | {spp} | {np.round(v.mean(0), 4).tolist()} | {np.round(v.std(0), 4).tolist()} | "
                   f"{median_ms(times[1:] or times):.1f} |")
     print()
@@ -212,35 +225,15 @@ def against_mitsuba_path(size: int, spp: int, seeds: int, max_depth: int) -> Non
         s = scene.replace(materials=scene.materials.replace(albedo=albedo))
         return jnp.sum(jaxrt.render_image(s, preset.camera, settings, seed))
 
-    grad = jax.jit(jax.grad(loss))
-    seconds, compiled = compile_time(grad, scene.materials.albedo, jnp.uint32(0))
-    g = np.stack([np.asarray(compiled(scene.materials.albedo, jnp.uint32(s)))[row] for s in range(seeds)])
-    forward = jax.jit(loss)
-    value = np.mean([float(forward(scene.materials.albedo, jnp.uint32(s))) for s in range(seeds)])
-    t = time_in_turns({"jaxrt": lambda: jax.block_until_ready(compiled(scene.materials.albedo, jnp.uint32(0)))},
-                      repeats=3, rounds=1)
+    seconds, g, value, ms_per = jaxrt_albedo_gradients(loss, scene.materials.albedo, row, seeds)
     print("| renderer | spp | sum of the frame | d/d albedo (r, g, b) | std over seeds | median ms |")
     print("|---|---:|---:|---|---|---:|")
     print(f"| jaxrt path, reverse mode (compile {seconds:.1f} s) | {spp} | {value:.4f} | {np.round(g.mean(0), 4).tolist()} | "
-          f"{np.round(g.std(0), 4).tolist()} | {median_ms(t['jaxrt']):.1f} |")
+          f"{np.round(g.std(0), 4).tolist()} | {ms_per:.1f} |")
     with tempfile.TemporaryDirectory() as folder:
         ms = mitsuba_scene(mi, scene, preset.camera, folder, spp)
         m = mi.load_dict({"type": "prb", "max_depth": max_depth, "rr_depth": 100})
-        params = mi.traverse(ms)
-        key = next(k for k in params.keys() if k.startswith(f"mesh{row}.") and k.endswith("reflectance.value"))
-        values, sums, times = [], [], []
-        for s in range(seeds):
-            dr.enable_grad(params[key])
-            params.update()
-            start = time.perf_counter()
-            img = mi.render(ms, params, spp=spp, seed=s, integrator=m)
-            dr.backward(dr.sum(img))
-            gr = dr.grad(params[key])
-            values.append(np.asarray(gr).reshape(-1)[:3])
-            sums.append(float(np.asarray(img, np.float64).sum()))
-            times.append(time.perf_counter() - start)
-            dr.set_grad(params[key], 0)
-        v = np.stack(values)
+        v, sums, times = mitsuba_albedo_gradients(mi, dr, ms, m, row, spp, seeds)
         print(f"| mitsuba prb | {spp} | {np.mean(sums):.4f} | {np.round(v.mean(0), 4).tolist()} | "
               f"{np.round(v.std(0), 4).tolist()} | {median_ms(times[1:] or times):.1f} |")
     print()
