@@ -14,7 +14,7 @@ How the work is split, on top of :mod:`jaxrt.parallel`:
   (tile ``k`` to process ``k mod N``). A tile already holds every ``T``-th
   pixel, so every process gets its share of the costly mirrors and glass
   and a static deal balances well; inside a process the tiles go through
-  the report's work queue (``parallel._work_queue``) over its local devices.
+  the report's work queue (``parallel.work_queue``) over its local devices.
   One ``process_allgather`` brings every tile to every process (the
   anti-aliasing pass needs the whole frame to find its edges); the edge
   pixels are then dealt the same way and gathered once more. Process 0
@@ -337,7 +337,7 @@ ABORT_KEY = "jaxrt/abort"
 
 
 class ClusterProgress:
-    """The ``bar`` ``_work_queue`` updates: counts go into one cluster-wide counter per phase.
+    """The ``bar`` ``work_queue`` updates: counts go into one cluster-wide counter per phase.
 
     Process 0 shows a tqdm bar of the cluster's total; the others log a
     line at most every :data:`LOG_EVERY` seconds and when their share is done.
@@ -435,7 +435,7 @@ def render_frame(scene, camera, settings, cluster: Cluster, *, tile_size: int = 
         frame = render_frame(scene, camera, settings.replace(aa=AntiAliasing()), cluster,
                              tile_size=tile_size, progress=progress, seed=seed, devices=devices)
         return _antialias(scene, camera, settings, frame, cluster, seed, devices, progress)
-    from .parallel import _render_tile, _work_queue, tile_plan
+    from .parallel import render_tile, work_queue, tile_plan
 
     devices = list(devices) if devices else jax.local_devices()[:1]
     n = camera.width * camera.height
@@ -449,7 +449,7 @@ def render_frame(scene, camera, settings, cluster: Cluster, *, tile_size: int = 
     def run(k, device):
         sc, cam = placed[device]
         start, stride = jax.device_put((jnp_int(k), jnp_int(n_tiles)), device)
-        return _render_tile(sc, cam, settings, start, stride, size, seed)
+        return render_tile(sc, cam, settings, start, stride, size, seed)
 
     def collect(k, result):
         block[k // P] = result
@@ -457,7 +457,7 @@ def render_frame(scene, camera, settings, cluster: Cluster, *, tile_size: int = 
 
     start = time.perf_counter()
     with ClusterProgress(cluster, "render", n, sum(len(range(k, n, n_tiles)) for k in mine), "px", progress) as bar:
-        if not _work_queue(n_tiles, devices, run, collect, bar, jobs=mine):
+        if not work_queue(n_tiles, devices, run, collect, bar, jobs=mine):
             raise RenderInterrupted(np.zeros((camera.height, camera.width, 3), np.float32),
                                     np.zeros((camera.height, camera.width), bool))
     cluster.render_seconds["render"] = cluster.render_seconds.get("render", 0.0) + time.perf_counter() - start
@@ -482,12 +482,12 @@ def _antialias(scene, camera, settings, frame, cluster, seed, devices, progress)
     import jax.numpy as jnp
 
     from . import antialias
-    from .parallel import RenderInterrupted, _select_pixels, _supersample_tile, _work_queue
+    from .parallel import RenderInterrupted, select_edge_pixels, supersample_tile, work_queue
 
     devices = list(devices) if devices else jax.local_devices()[:1]
     n = camera.width * camera.height
     frame_flat = np.asarray(frame, np.float32).reshape(n, 3)
-    ids = np.flatnonzero(np.asarray(_select_pixels(jnp.asarray(frame), settings.aa))).astype(np.int32)
+    ids = np.flatnonzero(np.asarray(select_edge_pixels(jnp.asarray(frame), settings.aa))).astype(np.int32)
     B = min(antialias.batch_pixels(settings.aa, settings.chunk_size), n)
     padded = np.full(-(-ids.size // B) * B, n, np.int32)  # id n: padding, dropped
     padded[: ids.size] = ids
@@ -504,7 +504,7 @@ def _antialias(scene, camera, settings, frame, cluster, seed, devices, progress)
         sc, cam = placed[device]
         batch = padded[k * B : (k + 1) * B]
         own = frame_flat[np.minimum(batch, n - 1)]
-        return _supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)
+        return supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)
 
     def collect(k, result):
         block[k // P] = result
@@ -513,7 +513,7 @@ def _antialias(scene, camera, settings, frame, cluster, seed, devices, progress)
     start = time.perf_counter()
     mine_px = sum(int((padded[k * B : (k + 1) * B] < n).sum()) for k in mine)
     with ClusterProgress(cluster, "anti-alias", ids.size, mine_px, "px", progress) as bar:
-        if not _work_queue(n_batches, devices, run, collect, bar, jobs=mine):
+        if not work_queue(n_batches, devices, run, collect, bar, jobs=mine):
             raise RenderInterrupted(frame_flat.reshape(frame.shape), np.ones(frame.shape[:2], bool))
     cluster.render_seconds["anti-alias"] = cluster.render_seconds.get("anti-alias", 0.0) + time.perf_counter() - start
     blocks = gather(cluster, "anti-alias", block)

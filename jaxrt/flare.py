@@ -220,9 +220,9 @@ def starburst_pattern(blades: int, size: int = 512, rotation: float = 0.0) -> np
 @functools.lru_cache(maxsize=4)
 def _cmf_rgb(bands: int) -> tuple[np.ndarray, np.ndarray]:
     """Band centres (nm) and ``(bands, 3)`` linear sRGB of each band under an equal-energy spectrum."""
-    from .io import _colour
+    from .io import import_colour
 
-    colour = _colour()
+    colour = import_colour()
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
     lo, hi = VISIBLE_NM
     nm = lo + (np.arange(bands) + 0.5) * (hi - lo) / bands

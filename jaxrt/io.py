@@ -37,7 +37,7 @@ def image_format(path) -> str:
     return suffix
 
 
-def _colour():
+def import_colour():
     """colour-science, imported without its warning about a missing matplotlib.
 
     ``import colour`` imports ``colour.plotting``, which warns on every run of

@@ -214,7 +214,7 @@ def grid_direct_light(scene, srf, intersector, rng: RandomContext | None) -> V3:
                     oo = V3.of(jnp.broadcast_to(o[:, None], (P, L, 3)).reshape(P * L, 3))
                     blocked = intersector.occluded(scene, oo, d, jnp.ones((P * L,), jnp.float32)).reshape(P, L)
             g = jnp.where(blocked, 0.0, g)
-        return _pairwise_sum(g)
+        return pairwise_sum(g)
 
     with jax.named_scope("light_grid"):
         out = jax.lax.map(one_pass, tuple(passes(a) for a in (point, normal, prefix, origin)) + (
@@ -237,7 +237,7 @@ def _partition(flag: Array) -> Array:
     return jnp.zeros((n,), jnp.int32).at[dest].set(i, unique_indices=True)
 
 
-def _pairwise_sum(x: Array) -> Array:
+def pairwise_sum(x: Array) -> Array:
     """Sum over axis 1 in a fixed pairwise order (independent of the other axes' sizes)."""
     while x.shape[1] > 1:
         if x.shape[1] % 2:

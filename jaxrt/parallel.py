@@ -140,7 +140,9 @@ def stack_cameras(cameras) -> Camera:
 
 
 @jax.jit(static_argnames=("settings", "size"))
-def _render_tile(scene, camera, settings, start, stride, size, seed):
+def render_tile(scene, camera, settings, start, stride, size, seed):
+    """Tile ``start`` of ``stride``: the colours of pixels ``start, start + stride, ...`` (``size`` of them,
+    the last repeated past the frame's end), one compiled program per tile size."""
     n = camera.width * camera.height
     ids = jnp.minimum(start + stride * jnp.arange(size, dtype=jnp.int32), n - 1)
     seed = seed_word(seed)
@@ -181,7 +183,7 @@ def render_tiles(
     static size (``ceil(n / T)`` rounded up to :data:`CHUNK_ALIGN`, padded),
     so one executable serves them all, and there are at least as many tiles as ``devices`` (default:
     the first device). Each device takes the next tile as soon as it is free
-    (:func:`_work_queue`, the report's work queue); since which device ran a
+    (:func:`work_queue`, the report's work queue); since which device ran a
     tile does not change it, the image is bit-identical whatever the device
     count. ``progress=None`` shows a tqdm bar for any frame still running
     after :data:`PROGRESS_DELAY` seconds (it ticks while a tile runs, so a
@@ -209,7 +211,7 @@ def render_tiles(
     def run(k, device):
         sc, cam = placed[device]
         start, stride = jax.device_put((np.int32(k), np.int32(n_tiles)), device)
-        return _render_tile(sc, cam, settings, start, stride, tile_size, seed)
+        return render_tile(sc, cam, settings, start, stride, tile_size, seed)
 
     def collect(k, result):
         out[:, k] = result
@@ -221,7 +223,7 @@ def render_tiles(
 
     with _progress(tqdm(total=n, unit="px", unit_scale=True, disable=not show, desc="render",
                         delay=0.0 if progress else PROGRESS_DELAY)) as bar:
-        if not _work_queue(n_tiles, devices, run, collect, bar):
+        if not work_queue(n_tiles, devices, run, collect, bar):
             raise RenderInterrupted(image(out), image(done))
     return image(out)
 
@@ -270,7 +272,7 @@ class _progress:
         return False
 
 
-def _work_queue(n_jobs: int, devices, run, collect, bar, jobs=None) -> bool:
+def work_queue(n_jobs: int, devices, run, collect, bar, jobs=None) -> bool:
     """Jobs ``0 .. n_jobs - 1`` on ``devices``: the report's work queue (§12.2).
 
     One thread per device takes the next job as soon as it is free (on the
@@ -345,11 +347,13 @@ def _work_queue(n_jobs: int, devices, run, collect, bar, jobs=None) -> bool:
         stop.set()
 
 
-_select_pixels = jax.jit(antialias.select_pixels, static_argnames="spec")
+#: :func:`jaxrt.antialias.select_pixels` compiled once: the pixels a frame's anti-aliasing pass supersamples.
+select_edge_pixels = jax.jit(antialias.select_pixels, static_argnames="spec")
 
 
 @jax.jit(static_argnames="settings")
-def _supersample_tile(scene, camera, settings, ids, own, seed):
+def supersample_tile(scene, camera, settings, ids, own, seed):
+    """The anti-aliased colours of the edge pixels ``ids`` this tile owns (``own``), one compiled program."""
     n = camera.width * camera.height
     seed = seed_word(seed)
     trace = tracer(scene, camera, settings.replace(aa=AntiAliasing()), seed)
@@ -372,7 +376,7 @@ def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
     n = camera.width * camera.height
     frame_flat = np.asarray(frame, np.float32).reshape(n, 3)  # the workers read the frame's own colours
     flat = frame_flat.copy()  # the result, updated as batches come in
-    ids = np.flatnonzero(np.asarray(_select_pixels(jnp.asarray(frame), settings.aa))).astype(np.int32)
+    ids = np.flatnonzero(np.asarray(select_edge_pixels(jnp.asarray(frame), settings.aa))).astype(np.int32)
     P = min(antialias.batch_pixels(settings.aa, settings.chunk_size), n)
     padded = np.full(-(-ids.size // P) * P, n, np.int32)  # id n: padding, dropped
     padded[: ids.size] = ids
@@ -385,7 +389,7 @@ def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
         sc, cam = placed[device]
         batch = padded[k * P : (k + 1) * P]
         own = frame_flat[np.minimum(batch, n - 1)]
-        return _supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)
+        return supersample_tile(sc, cam, settings, *jax.device_put((batch, own), device), seed)
 
     def collect(k, result):
         batch = padded[k * P : (k + 1) * P]
@@ -396,7 +400,7 @@ def _antialias_tiles(scene, camera, settings, frame, seed, devices, progress):
 
     with _progress(tqdm(total=ids.size, unit="px", unit_scale=True, desc="anti-alias",
                         disable=progress is False, delay=0.0 if progress else PROGRESS_DELAY)) as bar:
-        if not _work_queue(n_batches, devices, run, collect, bar):
+        if not work_queue(n_batches, devices, run, collect, bar):
             shape = (camera.height, camera.width)
             raise RenderInterrupted(flat.reshape(*shape, 3), np.ones(shape, bool), unsmoothed.reshape(shape))
     return flat.reshape(camera.height, camera.width, 3)

@@ -374,7 +374,7 @@ def _expand_presets(i: int, kind: str, m: Mapping) -> dict:
     return out
 
 
-def _material_rows(materials: Sequence[dict]) -> tuple[tuple[str, ...], dict]:
+def material_rows(materials: Sequence[dict]) -> tuple[tuple[str, ...], dict]:
     """Validate material rows against the registry: ``(kinds, name -> float64 array)``."""
     from . import materials as registry
 
@@ -457,7 +457,7 @@ def make_scene(
         wrong shapes, degenerate triangles, non-positive radii, unknown material
         kinds, out-of-range material ids and unphysical material parameters.
     """
-    kinds, params = _material_rows(materials)
+    kinds, params = material_rows(materials)
     n_mat = len(kinds)
 
     def _ids(name, value, count):

@@ -41,9 +41,9 @@ def test_srgb_transfer_matches_the_standard():
 def test_srgb_transfer_is_colour_sciences_bit_for_bit():
     """jaxrt's NumPy transfer (no colour-science import per render) gives the
     very bits of colour-science's IEC 61966-2-1 functions, so no PNG changes."""
-    from jaxrt.io import _colour, srgb_eotf, srgb_oetf
+    from jaxrt.io import import_colour, srgb_eotf, srgb_oetf
 
-    colour = _colour()
+    colour = import_colour()
     knee = 0.0031308
     linear = np.concatenate([np.linspace(0.0, 1.0, 200_001), np.nextafter(knee, [0.0, 1.0]), [knee]])
     np.testing.assert_array_equal(srgb_oetf(linear), colour.cctf_encoding(linear, function="sRGB"))

@@ -108,7 +108,7 @@ def _ctrl_c_on_call(monkeypatch, name: str, call: int):
 
 def test_ctrl_c_returns_the_finished_tiles(monkeypatch):
     p = jaxrt.get_preset("fig14", 16, 16)  # the size of test_batch_over_cameras_...: its frame is compiled there
-    render_module = _ctrl_c_on_call(monkeypatch, "_render_tile", 3)
+    render_module = _ctrl_c_on_call(monkeypatch, "render_tile", 3)
     with pytest.raises(RenderInterrupted) as info:
         render_module.render_tiles(p.scene, p.camera, p.settings, tile_size=64, progress=False)
     done = info.value.done
@@ -146,7 +146,7 @@ def test_ctrl_c_during_anti_aliasing_keeps_the_whole_frame(monkeypatch):
     # frames do not depend on the chunk size (test_antialias, test_whitted).
     p = jaxrt.get_preset("fig28", 32, 32)
     s = p.settings.replace(aa="jittered:4", chunk_size=64)  # small batches: several of them
-    render_module = _ctrl_c_on_call(monkeypatch, "_supersample_tile", 2)
+    render_module = _ctrl_c_on_call(monkeypatch, "supersample_tile", 2)
     plain = np.asarray(render(p.scene, p.camera, p.settings.replace(aa="none")))
     with pytest.raises(RenderInterrupted) as info:
         render_module.render_tiles(p.scene, p.camera, s, progress=False)
@@ -164,8 +164,8 @@ def test_a_frame_of_one_tile_shows_a_progress_bar_when_it_runs_long(monkeypatch,
     import time
 
     p = jaxrt.get_preset("fig14", 8, 8)
-    real = parallel._render_tile
-    monkeypatch.setattr(parallel, "_render_tile", lambda *a: (time.sleep(4.0), real(*a))[1])
+    real = parallel.render_tile
+    monkeypatch.setattr(parallel, "render_tile", lambda *a: (time.sleep(4.0), real(*a))[1])
     parallel.render_tiles(p.scene, p.camera, p.settings)
     err = capsys.readouterr().err
     # Shown at 0 % while the tile runs (the ticker), then at 100 %.

@@ -42,7 +42,7 @@ from .. import emitters, materials
 from .._compact import compact
 from .._types import Array
 from ..camera import camera_rays
-from ..lights import _pairwise_sum
+from ..lights import pairwise_sum
 from ..materials import BSDFSample, Interaction, Material
 from ..sampling import sample_2d
 from ..shading import hit_table, spawn, surface
@@ -76,7 +76,8 @@ class PathState(NamedTuple):
 # --------------------------------------------------------------------------
 
 
-def _kinds(scene):
+def present_kinds(scene) -> dict:
+    """The scene's material kinds, each once, in row order (static: a kind not in the scene is not compiled)."""
     return dict.fromkeys(scene.materials.kinds)
 
 
@@ -84,7 +85,7 @@ def bsdf_sample(scene, it: Interaction, u1, u2, u3=None) -> BSDFSample:
     """Every present kind's :meth:`Material.sample`, merged by material row (``u3``: the third
     uniform of kinds that choose a lobe after a microfacet, see :meth:`Material.sample`)."""
     out = None
-    for kind in _kinds(scene):
+    for kind in present_kinds(scene):
         s = materials.get(kind).sample(it, u1, u2, u3)
         s = s._replace(eta=jnp.broadcast_to(jnp.asarray(s.eta, jnp.float32), u1.shape))
         if out is None:
@@ -100,7 +101,7 @@ def bsdf_sample(scene, it: Interaction, u1, u2, u3=None) -> BSDFSample:
 def bsdf_eval(scene, it: Interaction, wi: V3) -> V3:
     """``f cos`` for direction ``wi``, merged by material row."""
     out = None
-    for kind in _kinds(scene):
+    for kind in present_kinds(scene):
         f = materials.get(kind).eval(it, wi)
         out = f if out is None else where(kind_mask(scene, it.srf, kind), f, out)
     return out
@@ -109,7 +110,7 @@ def bsdf_eval(scene, it: Interaction, wi: V3) -> V3:
 def bsdf_pdf(scene, it: Interaction, wi: V3) -> Array:
     """The pdf with which :func:`bsdf_sample` picks ``wi``, merged by material row."""
     out = None
-    for kind in _kinds(scene):
+    for kind in present_kinds(scene):
         p = materials.get(kind).pdf(it, wi)
         out = p if out is None else jnp.where(kind_mask(scene, it.srf, kind), p, out)
     return out
@@ -121,7 +122,9 @@ def power_heuristic(a: Array, b: Array) -> Array:
     return jnp.where(a > 0, 1.0 / (1.0 + r * r), 0.0)
 
 
-def _max3(v: V3) -> Array:
+def max_component(v: V3) -> Array:
+    """The largest of the three components, per element (whether a colour is non-zero; a
+    throughput's roulette strength)."""
     return jnp.maximum(jnp.maximum(v.x, v.y), v.z)
 
 
@@ -153,7 +156,7 @@ def next_event(scene, table, lt, srf, it: Interaction, beta: V3, active, u_pick,
         side = jnp.where(dot(ls.direction, srf.spawn_normal) >= 0, 1.0, -1.0)  # the facet's side
         origin = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
         f = bsdf_eval(scene, it, ls.direction)
-        useful = active & (ls.pdf > 0) & (_max3(f) > 0)
+        useful = active & (ls.pdf > 0) & (max_component(f) > 0)
         with jax.named_scope("shadow_rays"):
             blocked = intersector.occluded(scene, origin, ls.end - origin, ls.t_max)
         w = 1.0 / jnp.where(ls.pdf > 0, ls.pdf, 1.0)
@@ -195,14 +198,14 @@ def extend(scene, table, lt, st: PathState, depth, pixel, sample, ctx: Context):
 
     u1, u2 = sample_2d(sampler, ctx.seed, pixel, sample, dimension(depth, 0))
     u3 = None
-    if any(k in THIRD_UNIFORM_KINDS for k in _kinds(scene)):  # static
+    if any(k in THIRD_UNIFORM_KINDS for k in present_kinds(scene)):  # static
         u3 = sample_2d(sampler, ctx.seed, pixel, sample, dimension(depth, 3))[0]
     bs = bsdf_sample(scene, it, u1, u2, u3)
     beta = st.beta * bs.weight
     eta2 = st.eta2 * bs.eta * bs.eta
     side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
     origin = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
-    strength = _max3(beta) * eta2
+    strength = max_component(beta) * eta2
     alive = active & (strength > 0) & (strength >= settings.min_weight)
     if settings.rr_depth <= settings.max_depth or settings.max_depth < 0:
         roulette = depth + 1 >= settings.rr_depth
@@ -302,7 +305,7 @@ def radiance(scene, o: V3, d: V3, ctx: Context, return_stats: bool = False):
                    jnp.ones((M,), bool) if settings.max_depth != 0 else jnp.zeros((M,), bool))
     L, reached, segments = trace(scene, st, pix, sample, ctx)
     # A fixed pairwise order: XLA's reductions sum in an order that depends on N.
-    colour = L.map(lambda a: _pairwise_sum(a.reshape(N, S)) * (1.0 / S)) if S > 1 else L
+    colour = L.map(lambda a: pairwise_sum(a.reshape(N, S)) * (1.0 / S)) if S > 1 else L
     if return_stats:
         return colour, Stats(reached.reshape(N, S).max(1), segments.reshape(N, S).sum(1))
     return colour
@@ -320,7 +323,7 @@ def physical_support(scene, settings, method: str) -> str | None:
     if settings.model != "physical":
         return (f"{method} computes radiance, which the report's model does not define; "
                 "use model='physical' (--model physical)")
-    for kind in _kinds(scene):
+    for kind in present_kinds(scene):
         if not _samples(kind):
             return f"material {kind!r} does not implement sample/eval/pdf; use another material"
     return None

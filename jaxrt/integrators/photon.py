@@ -52,7 +52,7 @@ from ..shading import hit_table, spawn, surface
 from ..vec import V3, dot
 from . import Context, Stats
 from .local import interaction, kind_mask
-from .path import _kinds, _max3, bsdf_eval, bsdf_sample, dimension, next_event, physical_support
+from .path import bsdf_eval, bsdf_sample, dimension, max_component, next_event, physical_support, present_kinds
 
 #: Pixels whose camera pass and gather run together (a static batch, as ``path.TRACE_BATCH``).
 BATCH = 1024
@@ -224,9 +224,9 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index, pid=None
     (u_pick, u_side), (u1, u2), (u3, u4) = u(pid, 0), u(pid, 1), u(pid, 2)
     o, d, beta, n = emit(scene, table, lt, u_pick, u_side, u1, u2, u3, u4)
     o = o + n * (1e-4 * (1.0 + jnp.maximum(jnp.maximum(jnp.abs(o.x), jnp.abs(o.y)), jnp.abs(o.z))))
-    rays = (o, d, beta, (_max3(beta) > 0) & (pid < settings.photons))
+    rays = (o, d, beta, (max_component(beta) > 0) & (pid < settings.photons))
 
-    third = "rough_dielectric" in _kinds(scene)
+    third = "rough_dielectric" in present_kinds(scene)
 
     def step(j, ids, o, d, beta, alive):
         """Bounce ``j`` of ``B`` photons: their next ray, flux and liveness, and what they store."""
@@ -234,7 +234,7 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index, pid=None
         it = interaction(scene, srf, d, "physical")
         alive = alive & srf.hit
         # the first hit (j = 0) is direct light, which next-event estimation gives: not stored
-        store = alive & (j >= 1) & (_max3(bsdf_eval(scene, it, srf.normal)) > 0)  # a non-delta part
+        store = alive & (j >= 1) & (max_component(bsdf_eval(scene, it, srf.normal)) > 0)  # a non-delta part
         here = (srf.point, d, beta, store)
         v1, v2 = u(ids, 3 + 3 * j)
         v3 = u(ids, 4 + 3 * j)[0] if third else None
@@ -242,9 +242,9 @@ def trace_photons(scene, settings, intersector, table, lt, seed, index, pid=None
         w = bs.weight * (bs.eta * bs.eta)  # flux: undo the radiance scaling of a refraction
         new = beta * w
         # Russian roulette keeping the flux about constant (pbrt-v4's SPPM)
-        q = jnp.minimum(_max3(new) / jnp.maximum(_max3(beta), 1e-30), 1.0)
+        q = jnp.minimum(max_component(new) / jnp.maximum(max_component(beta), 1e-30), 1.0)
         u_rr = u(ids, 5 + 3 * j)[1]
-        alive = alive & (u_rr < q) & (_max3(new) > 0) & (j + 1 < D)
+        alive = alive & (u_rr < q) & (max_component(new) > 0) & (j + 1 < D)
         beta = new * (1.0 / jnp.where(q > 0, q, 1.0))
         side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
         o = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
@@ -395,7 +395,7 @@ def gather(scene, pm: PhotonMap, srf, it, radius) -> tuple[Array, V3]:
 def smooth_share(scene, it) -> Array:
     """Every present kind's :meth:`Material.smooth_share`, merged by material row ``(B,)``."""
     out = None
-    for kind in _kinds(scene):
+    for kind in present_kinds(scene):
         p = materials.get(kind).smooth_share(it)
         out = p if out is None else jnp.where(kind_mask(scene, it.srf, kind), p, out)
     return out
@@ -406,7 +406,7 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
     of the visible points (``srf.hit`` False where the chain ended without one)."""
     settings, intersector = ctx.settings, ctx.intersector
     D = depth_bound(settings)
-    third = "rough_dielectric" in _kinds(scene)
+    third = "rough_dielectric" in present_kinds(scene)
     B = d.x.shape[0]
     one, zero = jnp.ones((B,)), jnp.zeros((B,))
 
@@ -431,7 +431,7 @@ def visible_points(scene, table, lt, o: V3, d: V3, pixel, sample, ctx: Context):
         side = jnp.where(dot(bs.direction, srf.spawn_normal) >= 0, 1.0, -1.0)
         o2 = spawn(srf.point, srf.spawn_normal, srf.t, side, srf.extent)
         beta2 = beta * bs.weight
-        go = go & (_max3(beta2) > 0)
+        go = go & (max_component(beta2) > 0)
         return srf, it, here, o2, bs.direction, beta2, direct, go, vbeta
 
     o = V3(*(jnp.broadcast_to(c, (B,)) for c in o))

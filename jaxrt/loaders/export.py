@@ -153,7 +153,7 @@ def export_scene(preset, path, *, spp: int | None = None) -> list[str]:
     :func:`jaxrt.loaders.load_scene` as the same scene; ``docs/scene-files.md``
     says what each piece becomes and where the two renderers differ.
     """
-    from ..scene import _material_rows
+    from ..scene import material_rows
 
     scene, camera, settings = preset.scene, preset.camera, preset.settings
     path = os.fspath(path)
@@ -183,8 +183,8 @@ def export_scene(preset, path, *, spp: int | None = None) -> list[str]:
     bsdfs = ET.Element("group")
     for i, row in enumerate(rows):
         back = _bsdf(bsdfs, row, f"mat{i}")
-        kinds_a, a = _material_rows([row])
-        kinds_b, b = _material_rows([back])
+        kinds_a, a = material_rows([row])
+        kinds_b, b = material_rows([back])
         same = kinds_a == kinds_b and all(np.array_equal(a[n].astype(np.float32), b[n].astype(np.float32)) for n in a)
         if not same:
             extra(f"bsdf_mat{i}", json.dumps(row))
