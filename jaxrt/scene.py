@@ -494,17 +494,17 @@ def make_scene(
     parts = [(soup_points, soup_faces, None, None)]
     mats = [tri_mat]
     for j, item in enumerate(meshes):
-        from . import meshes as _meshes
+        from .meshes import Mesh, MeshError, validate as validate_mesh  # only a scene with meshes needs them
 
         try:
             mesh, mat = item
         except (TypeError, ValueError):
             raise SceneError(f"meshes[{j}]: expected a (Mesh, material id) pair, got {item!r}") from None
-        if not isinstance(mesh, _meshes.Mesh):
+        if not isinstance(mesh, Mesh):
             raise SceneError(f"meshes[{j}]: expected a jaxrt.meshes.Mesh (from load_mesh), got {type(mesh).__name__}")
         try:
-            mesh = _meshes.validate(mesh)
-        except _meshes.MeshError as e:
+            mesh = validate_mesh(mesh)
+        except MeshError as e:
             raise SceneError(f"meshes[{j}]: {e}") from None
         _as_float_array(f"meshes[{j}].vertices", mesh.vertices, (3,), "repair or rescale the mesh")
         ids = np.full(len(mesh.faces), mat) if np.ndim(mat) == 0 else np.asarray(mat)
