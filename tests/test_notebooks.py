@@ -60,10 +60,14 @@ def test_notebook_runs(path, monkeypatch):
         try:
             client.execute()  # raises CellExecutionError naming the cell on the first error
             break
-        except (CellTimeoutError, DeadKernelError) as e:
+        except (CellTimeoutError, DeadKernelError, RuntimeError) as e:
             # A kernel that stopped answering (a lost message: kernel and client both idle,
-            # seen with ipykernel 7 under xdist), not a cell error: one fresh kernel more.
-            if attempt:
+            # seen with ipykernel 7 under xdist), or one that died before it answered at all
+            # (jupyter_client picks free ports, then the kernel binds them: another process of
+            # the suite took one in between, "ZMQError: Address already in use", seen once
+            # here), is not a cell error (those raise CellExecutionError): one fresh kernel more.
+            died_starting = type(e) is RuntimeError and "before replying to kernel_info" in str(e)
+            if attempt or not (isinstance(e, (CellTimeoutError, DeadKernelError)) or died_starting):
                 raise
             warnings.warn(f"{path.name}: {type(e).__name__} ({e}); running the notebook again in a new kernel")
             nb = nbformat.read(path, as_version=4)
