@@ -346,8 +346,9 @@ def _kernels(blades, rotation, airy_radius, halo_radius, halo_width, ghost_radiu
     )
 
 
-#: The ghost discs are blurred on a grid where their radius is at least this many pixels (and at most
-#: twice it): coarser than the flare's own where they are large, so their pass costs little at any size.
+#: A ghost disc larger than this radius (pixels) is blurred on a grid coarser than the flare's, where its
+#: radius is 6 to 12 pixels, so the ghosts' pass costs little at any frame size; smaller discs stay on
+#: the flare's grid.
 GHOST_DISC_PX = 6.0
 
 
@@ -355,8 +356,9 @@ def _ghost_grid(ghost_radius: float, height: int, width: int) -> tuple[int, int]
     """The grid the ghosts are mapped and blurred on: the flare's, ``step`` times coarser per side.
 
     ``step = max(1, floor(r / GHOST_DISC_PX))`` for a disc of ``r`` pixels on the
-    flare's grid, so the disc keeps a radius of 6 to 12 pixels there (a soft
-    edge after the light-keeping tent spreads it back; ghosts are soft discs).
+    flare's grid: a disc of at least 6 pixels keeps a radius of 6 to 12 there (a
+    soft edge after the light-keeping tent spreads it back; ghosts are soft
+    discs), a smaller one stays on the flare's grid (``step = 1``).
     """
     step = max(1, int(ghost_radius * max(height, width) // GHOST_DISC_PX))
     return -(-int(height) // step), -(-int(width) // step)
